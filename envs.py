@@ -628,7 +628,7 @@ class BlockWorldEnv(gym.Env):
             else:
                 where = f"{preposition(_cell_of(o.x, o.y))} the {_cell_of(o.x, o.y)}"
             parts.append(f"{o.name} {where}")
-        return " , ".join(parts)
+        return " and ".join(parts)
 
     def _bowl_of(self, j):
         while self.objects[j].support is not None:
@@ -993,8 +993,9 @@ def random_move(env, rng):
 def collect(tasks, episodes, seed=0, image_size=64, progress=False):
     """Oracle demonstrations: `episodes` per task, episode e of a task seeded `seed + 2 e` (train seeds
     are even from 0, test seeds odd from 10001). Returns a dict of numpy arrays, one row per transition:
-    task, instruction, x_t, action, x_next, pick, place, episode, step."""
-    rows = {k: [] for k in ("task", "instruction", "x_t", "action", "x_next", "pick", "place", "episode", "step")}
+    task, instruction, x_t, action, x_next, pick, place, episode, step, caption (describe() of x_t)."""
+    rows = {k: [] for k in ("task", "instruction", "x_t", "action", "x_next", "pick", "place", "episode", "step",
+                            "caption")}
     tasks = [tasks] if isinstance(tasks, str) else list(tasks)
     it = [(t, e) for t in tasks for e in range(episodes)]
     if progress:
@@ -1008,8 +1009,10 @@ def collect(tasks, episodes, seed=0, image_size=64, progress=False):
             if step is None:
                 break
             text, pick, place = step
+            caption = env.describe()
             nxt, _, term, trunc, _ = env.step(np.array([*pick, *place], np.float32))
-            for k, v in zip(rows, (task, info["instruction"], obs["image"], text, nxt["image"], pick, place, n, t)):
+            for k, v in zip(rows, (task, info["instruction"], obs["image"], text, nxt["image"], pick, place, n, t,
+                                   caption)):
                 rows[k].append(v)
             obs = nxt
             if term or trunc:

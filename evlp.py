@@ -1,0 +1,1391 @@
+"""EVLP-mini: a unified embodied vision-language planner, small enough to train on a laptop CPU.
+
+One file holds the method of the EVLP paper (`../shared/paper/EVLP.tex`):
+  - an LFQ image tokenizer (Sec. 2.1 "image generation"; Open-MAGVIT2 / MAGVIT-v2 lookup-free quantizer),
+  - a vision tower: frozen semantic encoder (a SigLIP stand-in trained here with SigLIP's sigmoid loss,
+    since no pretrained weights can be downloaded) + trainable spatial encoder + conv-pooling adapter,
+  - a pre-LN decoder-only transformer with N learnable image query tokens whose one-pass head predicts
+    every image token at once, so K subgoal samples cost ONE forward pass (Sec. 2.1, Fig. 2),
+  - EVLP-AR, the same backbone decoding image tokens one position at a time with a KV cache (ablation D),
+  - the IDM (Eq. 1), FDM (Eq. 2), SFT (Eq. 3), RL (Eq. 4) and RSFT (Eq. 5, Algorithm 2) losses,
+  - the dynamic-alignment reward (App. C.1, Algorithm 1) and DDPO's JPEG (in)compressibility rewards,
+  - a mini-CLIPort low-level policy (App. E), the training stages, closed-loop evaluation and benchmarks.
+
+References: EVLP (this repo's paper); Open-MAGVIT2 (Luo et al. 2024); MAGVIT-v2 (Yu et al. 2023);
+SigLIP (Zhai et al. 2023); Janus (Wu et al. 2024); CLIPort (Shridhar et al. 2022); Transporter (Zeng et
+al. 2020); DDPO (Black et al. 2023); nanoGPT (Karpathy) for the transformer layout.
+
+Run `python evlp.py --help`.
+"""
+import argparse
+import copy
+import json
+import math
+import os
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+
+import cv2
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from scipy.optimize import linear_sum_assignment
+from tqdm import tqdm
+
+import envs
+
+# ----------------------------------------------------------------------------- config
+
+
+@dataclass
+class Config:
+    """Everything that defines a run. Variants of the paper's tables are flags on this one dataclass."""
+    name: str = "default"           # run directory: runs/<name>/
+    seed: int = 0                   # torch / numpy seed (data seeds follow envs.collect's even/odd rule)
+    device: str = "cpu"             # cpu | cuda | mps
+    threads: int = 2                # torch CPU threads
+    episodes: int = 40              # training demos per task (even seeds from 0)
+    image_size: int = 64            # rendered frame side in pixels
+    # LFQ tokenizer (Sec. 2.1)
+    tok_down: int = 4               # downsampling factor f: frames become (S/f)^2 LFQ tokens
+    tok_bits: int = 16              # bits per LFQ token (codebook 2^bits)
+    tok_width: int = 64             # conv channels
+    tok_steps: int = 1200           # training steps
+    tok_lr: float = 6e-3            # peak learning rate
+    entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
+    entropy_temp: float = 0.01      # LFQ entropy temperature
+    commit_weight: float = 0.25     # commitment loss weight
+    fg_weight: float = 5.0          # extra reconstruction weight on non-background pixels (objects are small)
+    # semantic encoder (SigLIP stand-in)
+    sem_dim: int = 64               # feature channels
+    sem_steps: int = 400            # sigmoid-loss training steps
+    # planner
+    group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
+    head_bits: int = 8              # each token id is predicted as tok_bits/head_bits factorized sub-ids
+    d_model: int = 128              # transformer width
+    n_layer: int = 4                # transformer blocks
+    n_head: int = 4                 # attention heads
+    batch: int = 32                 # planner batch size
+    lr: float = 1e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
+    weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
+    pretrain_steps: int = 600       # IDM + FDM joint pretraining steps (Sec. 2.2)
+    sft_steps: int = 500            # SFT steps (Eq. 3)
+    rsft_steps: int = 300           # RSFT steps (Eq. 5)
+    samples: int = 8                # K: subgoal samples per condition for the RL term
+    rl_weight: float = 1.0          # lambda in Eq. 5
+    reward: str = "dynamic"         # dynamic | compress | incompress
+    # ablation flags (table 3 / 4 / 5 and table 1 baselines)
+    use_semantic: bool = True       # False = "w/o Se"
+    use_spatial: bool = True        # False = "w/o En"
+    train_spatial: bool = True      # fine-tune the spatial encoder with the planner
+    idm: bool = True                # False = "w/o IDM"
+    fdm: bool = True                # False = "w/o FDM"
+    sft: bool = True                # False with rl = "RL only"
+    rl: bool = True                 # False = "w/o RL" (SFT only)
+    generate: bool = True           # False = "w/o Gen": language planner only
+    plan_text: bool = True          # False = visual planner only (subgoal images, no text)
+    ar: bool = False                # True = EVLP-AR: autoregressive image tokens with a KV cache
+    # low-level policy (App. E)
+    policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
+    policy_steps: int = 800         # policy training steps
+    policy_width: int = 32          # policy conv channels
+    # evaluation
+    eval_episodes: int = 20         # closed-loop test episodes per task (odd seeds from 10001)
+
+    @property
+    def grid(self):                 # tokenizer token grid side
+        return self.image_size // self.tok_down
+
+    @property
+    def n_pos(self):                # N: planner image positions (query tokens)
+        return (self.grid // self.group) ** 2
+
+    @property
+    def n_sub(self):                # factorized sub-ids per position
+        return self.group ** 2 * (self.tok_bits // self.head_bits)
+
+
+def quick(cfg):
+    """The --quick profile: every stage, tiny budgets (CI and notebook smoke runs)."""
+    return replace(cfg, episodes=6, tok_steps=60, sem_steps=40, pretrain_steps=30, sft_steps=30, rsft_steps=10,
+                   policy_steps=40, eval_episodes=2, batch=16, samples=4)
+
+
+def set_seed(seed):
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+
+
+def cosine_lr(step, total, peak, warmup=0.03):
+    """3% linear warmup then cosine decay (App. C.2)."""
+    w = max(1, int(total * warmup))
+    return peak * (step + 1) / w if step < w else peak * 0.5 * (1 + math.cos(math.pi * (step - w) / max(1, total - w)))
+
+# ----------------------------------------------------------------------------- text
+
+
+class Vocab:
+    """Word-level vocabulary from the world's action grammar and instruction templates (envs.VOCAB)."""
+    SPECIAL = ["<pad>", "<bos>", "<eos>", "<unk>", "<idm>", "<fdm>", "<plan>"]
+
+    def __init__(self, words=envs.VOCAB):
+        self.itos = self.SPECIAL + list(words)
+        self.stoi = {w: i for i, w in enumerate(self.itos)}
+        self.pad, self.bos, self.eos, self.unk = 0, 1, 2, 3
+
+    def __len__(self):
+        return len(self.itos)
+
+    def encode(self, text, length, eos=True):
+        ids = [self.stoi.get(w, self.unk) for w in text.split()] + ([self.eos] if eos else [])
+        if len(ids) > length:
+            raise ValueError(f"text longer than {length} words: {text!r}")
+        return ids + [self.pad] * (length - len(ids))
+
+    def decode(self, ids):
+        out = []
+        for i in ids:
+            if i == self.eos:
+                break
+            if i >= len(self.SPECIAL):
+                out.append(self.itos[i])
+        return " ".join(out)
+
+
+VOCAB = Vocab()
+L_INSTR, L_ACT, L_CAPTION = 14, 15, 96   # max words (+eos) of an instruction, an action and a caption
+
+# ----------------------------------------------------------------------------- LFQ tokenizer (Sec. 2.1)
+
+
+def lfq_quantize(z):
+    """Lookup-free quantization: q = sign(z) in {-1, +1}, with a straight-through gradient."""
+    return z + (torch.where(z > 0, 1.0, -1.0) - z).detach()
+
+
+def bits_to_ids(q):
+    """(B, C, H, W) signs -> (B, H, W) int ids. Bit order: channel c contributes 2^c (LSB = channel 0)."""
+    w = 2 ** torch.arange(q.shape[1], device=q.device)
+    return ((q > 0).long() * w[None, :, None, None]).sum(1)
+
+
+def ids_to_bits(ids, bits):
+    """(B, H, W) ids -> (B, C, H, W) signs in {-1, +1}; the inverse of bits_to_ids."""
+    b = (ids[:, None] >> torch.arange(bits, device=ids.device)[None, :, None, None]) & 1
+    return b.float() * 2 - 1
+
+
+def lfq_entropy_loss(z, temp=0.01, group=6):
+    """MAGVIT-v2 entropy penalty: mean per-sample entropy minus codebook (batch-marginal) entropy.
+    The code distribution is softmax(2 z.c / temp) over the 2^group codes c of each bit group
+    (Open-MAGVIT2 factorizes large codebooks into groups so the softmax stays small)."""
+    z = z.permute(0, 2, 3, 1).reshape(-1, z.shape[1])
+    loss = 0.0
+    for g in range(0, z.shape[1], group):
+        zg = z[:, g:g + group]
+        n = zg.shape[1]
+        codes = ids_to_bits(torch.arange(2 ** n, device=z.device)[:, None, None], n)[:, :, 0, 0]  # (2^n, n)
+        p = torch.softmax(2 * zg @ codes.T / temp, dim=-1)
+        per_sample = -(p * torch.log(p + 1e-8)).sum(-1).mean()
+        marginal = p.mean(0)
+        loss = loss + per_sample + (marginal * torch.log(marginal + 1e-8)).sum()
+    return loss
+
+
+class ResBlock(nn.Module):
+    def __init__(self, c):
+        super().__init__()
+        self.conv1, self.conv2 = nn.Conv2d(c, c, 3, padding=1), nn.Conv2d(c, c, 3, padding=1)
+
+    def forward(self, x):
+        return x + self.conv2(F.gelu(self.conv1(F.gelu(x))))
+
+
+class Tokenizer(nn.Module):
+    """Conv autoencoder with an LFQ bottleneck. A wide first stride (pixel-unshuffle by f) keeps it cheap
+    on a CPU; crisp rendering means each f x f patch comes from a finite vocabulary."""
+
+    def __init__(self, cfg):
+        super().__init__()
+        f, w = cfg.tok_down, cfg.tok_width
+        self.bits = cfg.tok_bits
+        self.trunk = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, w, 3, padding=1), ResBlock(w), ResBlock(w))
+        self.to_bits = nn.Conv2d(w, cfg.tok_bits, 1)
+        self.decoder = nn.Sequential(nn.Conv2d(cfg.tok_bits, w, 1), ResBlock(w), ResBlock(w), nn.GELU(),
+                                     nn.Conv2d(w, 3 * f * f, 1), nn.PixelShuffle(f))
+        self.out_channels = w
+
+    def features(self, x):                       # (B, 3, S, S) in [0,1] -> (B, w, S/f, S/f)
+        return self.trunk(x * 2 - 1)
+
+    def forward(self, x):
+        z = self.to_bits(self.features(x))      # (B, bits, S/f, S/f)
+        q = lfq_quantize(z)
+        return self.decoder(q), z
+
+    @torch.no_grad()
+    def encode(self, x):                         # -> (B, S/f, S/f) token ids
+        return bits_to_ids(self.to_bits(self.features(x)))
+
+    @torch.no_grad()
+    def decode(self, ids):                       # (B, S/f, S/f) ids -> (B, 3, S, S) in [0,1]
+        return self.decoder(ids_to_bits(ids, self.bits)).clamp(0, 1)
+
+
+def tokenizer_loss(tok, x, cfg):
+    """L1 + MSE reconstruction (objects up-weighted) + commitment + LFQ entropy loss."""
+    recon, z = tok(x)
+    fg = ((x - x.flatten(2).median(-1).values[..., None, None]).abs().sum(1, keepdim=True) > 0.02).float()
+    w = 1 + cfg.fg_weight * fg
+    w = w / w.mean()
+    rec = (w * (recon - x).abs()).mean() + (w * (recon - x) ** 2).mean()
+    commit = ((z - torch.where(z > 0, 1.0, -1.0)) ** 2).mean()
+    ent = lfq_entropy_loss(z, cfg.entropy_temp, cfg.head_bits)
+    return rec + cfg.commit_weight * commit + cfg.entropy_weight * ent, rec
+
+# ----------------------------------------------------------------------------- transformer (nanoGPT-style, pre-LN)
+
+
+class Attention(nn.Module):
+    def __init__(self, d, n_head):
+        super().__init__()
+        self.qkv, self.proj, self.n_head = nn.Linear(d, 3 * d), nn.Linear(d, d), n_head
+
+    def forward(self, x, mask, cache=None):
+        B, T, C = x.shape
+        q, k, v = self.qkv(x).view(B, T, 3, self.n_head, C // self.n_head).permute(2, 0, 3, 1, 4)  # (B, h, T, c)
+        if cache is not None:                     # KV cache: keys/values of earlier chunks
+            if "k" in cache:
+                k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
+            cache["k"], cache["v"] = k, v
+        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        return self.proj(y.transpose(1, 2).reshape(B, T, C))
+
+
+class Block(nn.Module):
+    def __init__(self, d, n_head):
+        super().__init__()
+        self.ln1, self.attn, self.ln2 = nn.LayerNorm(d), Attention(d, n_head), nn.LayerNorm(d)
+        self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(), nn.Linear(4 * d, d))
+
+    def forward(self, x, mask, cache=None):
+        x = x + self.attn(self.ln1(x), mask, cache)
+        return x + self.mlp(self.ln2(x))
+
+
+def block_mask(kinds, valid, cached_valid=None):
+    """Attention mask for one chunk. kinds: per-position segment ids with sign: text/AR positions are
+    causal (negative ids); positions of one image or query segment (same positive id) see each other.
+    valid: (B, T) key mask (False = padding). cached_valid: (B, T0) keys already in the KV cache."""
+    kinds = torch.as_tensor(kinds)
+    T = len(kinds)
+    causal = torch.ones(T, T, dtype=torch.bool).tril()
+    same = (kinds[:, None] == kinds[None, :]) & (kinds[:, None] > 0)
+    m = (causal | same)[None] & valid[:, None, :]                               # (B, T, T)
+    if cached_valid is not None:
+        m = torch.cat([cached_valid[:, None, :].expand(-1, T, -1), m], 2)
+    return m[:, None]                                                            # (B, 1, T, T0 + T)
+
+# ----------------------------------------------------------------------------- vision tower
+
+
+class SemanticEncoder(nn.Module):
+    """SigLIP stand-in: a small CNN image tower and word-transformer text tower trained with the sigmoid
+    pairwise loss on (frame, envs describe() caption) pairs, then frozen. No pretrained weights exist here."""
+
+    def __init__(self, cfg, embed=128):
+        super().__init__()
+        f, c = cfg.tok_down, cfg.sem_dim
+        self.features = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, c, 3, padding=1), nn.GELU(),
+                                      nn.Conv2d(c, c, 3, padding=1), nn.GELU(), nn.Conv2d(c, c, 3, padding=1))
+        self.img_proj = nn.Linear(c, embed)
+        self.word = nn.Embedding(len(VOCAB), embed)
+        self.pos = nn.Parameter(torch.zeros(L_CAPTION, embed))
+        self.text = nn.ModuleList([Block(embed, 4) for _ in range(2)])
+        self.txt_proj = nn.Linear(embed, embed)
+        self.t, self.b = nn.Parameter(torch.tensor(math.log(10.0))), nn.Parameter(torch.tensor(-10.0))
+
+    def embed_image(self, x):                    # (B, 3, S, S) -> (B, E), unit norm
+        h = self.features(x * 2 - 1)
+        return F.normalize(self.img_proj(F.gelu(h).mean((2, 3)) + h.amax((2, 3))), dim=-1)
+
+    def embed_text(self, ids):                   # (B, L) word ids -> (B, E), unit norm
+        valid = ids != VOCAB.pad
+        h = self.word(ids) + self.pos[: ids.shape[1]]
+        mask = (valid[:, None, :] & valid[:, :, None] | torch.eye(ids.shape[1], dtype=torch.bool)[None])[:, None]
+        for blk in self.text:
+            h = blk(h, mask)
+        h = (h * valid[..., None]).sum(1) / valid.sum(1, keepdim=True)
+        return F.normalize(self.txt_proj(h), dim=-1)
+
+
+def siglip_loss(img_emb, txt_emb, t, b):
+    """SigLIP: -mean log sigmoid(z_ij * (t <x_i, y_j> + b)), z_ij = +1 on matching pairs, -1 otherwise."""
+    logits = img_emb @ txt_emb.T * t.exp() + b
+    labels = 2 * torch.eye(len(logits), device=logits.device) - 1
+    return -F.logsigmoid(labels * logits).sum() / len(logits)
+
+
+class VisionTower(nn.Module):
+    """[frozen semantic features, trainable spatial features] -> conv pooling (stride g) -> d_model tokens."""
+
+    def __init__(self, cfg, tokenizer, semantic):
+        super().__init__()
+        self.cfg = cfg
+        self.spatial = copy.deepcopy(tokenizer.trunk) if cfg.use_spatial else None
+        if self.spatial is not None:
+            self.spatial.requires_grad_(cfg.train_spatial)
+        self.semantic = copy.deepcopy(semantic.features) if cfg.use_semantic else None
+        if self.semantic is not None:
+            self.semantic.requires_grad_(False)
+        c_in = tokenizer.out_channels * cfg.use_spatial + cfg.sem_dim * cfg.use_semantic
+        if c_in == 0:
+            raise ValueError("the vision tower needs at least one of use_semantic / use_spatial")
+        self.adapter = nn.Conv2d(c_in, cfg.d_model, cfg.group, stride=cfg.group)
+
+    def forward(self, x):                        # (B, 3, S, S) -> (B, N, d)
+        feats = []
+        if self.spatial is not None:
+            feats.append(self.spatial(x * 2 - 1))
+        if self.semantic is not None:
+            with torch.no_grad():
+                feats.append(self.semantic.eval()(x * 2 - 1))
+        return self.adapter(torch.cat(feats, 1)).flatten(2).transpose(1, 2)
+
+# ----------------------------------------------------------------------------- the unified model (Sec. 2.1)
+
+
+def ids_to_targets(ids, cfg):
+    """Tokenizer ids (B, G, G) -> planner targets (B, N, n_sub): each of the N positions holds a g x g
+    block of ids, each id split into tok_bits/head_bits sub-ids (low bits first, as Open-MAGVIT2 factorizes)."""
+    B, g, n = ids.shape[0], cfg.group, cfg.grid // cfg.group
+    x = ids.view(B, n, g, n, g).permute(0, 1, 3, 2, 4).reshape(B, n * n, g * g)
+    shifts = cfg.head_bits * torch.arange(cfg.tok_bits // cfg.head_bits, device=ids.device)
+    return ((x[..., None] >> shifts) & (2 ** cfg.head_bits - 1)).reshape(B, n * n, -1)
+
+
+def targets_to_ids(t, cfg):
+    """Inverse of ids_to_targets: (..., N, n_sub) -> (..., G, G)."""
+    lead, g, n = t.shape[:-2], cfg.group, cfg.grid // cfg.group
+    chunks = cfg.tok_bits // cfg.head_bits
+    shifts = cfg.head_bits * torch.arange(chunks, device=t.device)
+    x = (t.reshape(*lead, n * n, g * g, chunks) << shifts).sum(-1)
+    return x.reshape(-1, n, n, g, g).permute(0, 1, 3, 2, 4).reshape(*lead, n * g, n * g)
+
+
+def onepass_sample(logits, k, greedy=False):
+    """The one-pass head's sampler (Fig. 2): K image samples drawn from ONE set of logits.
+    logits: (B, N, n_sub, C) -> ids (B, K, N, n_sub), log p (B, K) = sum_i log softmax(logits_i)[x_i]."""
+    if greedy:
+        ids = logits.argmax(-1)[:, None].expand(-1, k, -1, -1)
+    else:
+        ids = torch.distributions.Categorical(logits=logits).sample((k,)).transpose(0, 1)
+    return ids, image_logprob(logits, ids)
+
+
+def image_logprob(logits, ids):
+    """log p(x) of image samples ids (B, K, N, S) under per-position logits (B, N, S, C)."""
+    logp = F.log_softmax(logits, -1)[:, None].expand(-1, ids.shape[1], -1, -1, -1)
+    return logp.gather(-1, ids[..., None]).squeeze(-1).sum((2, 3))
+
+
+class EVLP(nn.Module):
+    """Vision tower + pre-LN transformer over [image tokens | task | instruction | action | N queries].
+    Text is causal; each image segment and the query block attend within themselves and to all context."""
+    T_MAX = 400
+
+    def __init__(self, cfg, tokenizer, semantic):
+        super().__init__()
+        d, n_cls = cfg.d_model, 2 ** cfg.head_bits
+        self.cfg = cfg
+        self.vision = VisionTower(cfg, tokenizer, semantic)
+        self.word = nn.Embedding(len(VOCAB), d)
+        self.pos = nn.Parameter(torch.randn(self.T_MAX, d) * 0.02)
+        self.grid_pos = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)   # shared by image tokens and queries
+        self.queries = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)    # the learnable image query tokens
+        self.blocks = nn.ModuleList([Block(d, cfg.n_head) for _ in range(cfg.n_layer)])
+        self.ln_f = nn.LayerNorm(d)
+        self.lm_head = nn.Linear(d, len(VOCAB), bias=False)
+        self.img_head = nn.Linear(d, cfg.n_sub * n_cls)                  # one-pass image head
+        if cfg.ar:   # EVLP-AR reads the previous position's sub-ids back in
+            self.sub_embed = nn.Embedding(cfg.n_sub * n_cls, d)
+            self.img_bos = nn.Parameter(torch.randn(d) * 0.02)
+
+    # --- sequence assembly
+    def _text(self, ids):
+        return self.word(ids), ids != VOCAB.pad
+
+    def context(self, images, task, instr=None, act_in=None):
+        """Embeddings, segment kinds and key mask of [images | task | instr | <bos> action]."""
+        B = images[0].shape[0]
+        parts, kinds, valid = [], [], []
+        for k, img in enumerate(images):
+            parts.append(self.vision(img) + self.grid_pos)
+            kinds += [k + 1] * self.cfg.n_pos
+            valid.append(torch.ones(B, self.cfg.n_pos, dtype=torch.bool, device=img.device))
+        for ids in [task] + [t for t in (instr, act_in) if t is not None]:
+            e, v = self._text(ids)
+            parts.append(e)
+            valid.append(v | (ids == VOCAB.bos))
+            kinds += [-1] * ids.shape[1]
+        return torch.cat(parts, 1), kinds, torch.cat(valid, 1)
+
+    def _image_inputs(self, B, prev_targets=None):
+        """Query block (one-pass) or, for AR, [<img-bos>, embedded positions 0..N-2] (causal)."""
+        if not self.cfg.ar:
+            return self.queries.expand(B, -1, -1) + self.grid_pos, [99] * self.cfg.n_pos
+        emb = self._embed_sub(prev_targets[:, :-1])
+        x = torch.cat([self.img_bos.expand(B, 1, -1), emb], 1) + self.grid_pos
+        return x, [-1] * self.cfg.n_pos
+
+    def _embed_sub(self, t):                     # (B, n, n_sub) -> (B, n, d)
+        offs = torch.arange(self.cfg.n_sub, device=t.device) * 2 ** self.cfg.head_bits
+        return self.sub_embed(t + offs).sum(-2)
+
+    def run(self, x, kinds, valid, cache=None):
+        """Run one chunk through the blocks, appending to `cache` (dict) when given."""
+        T0 = cache["valid"].shape[1] if cache and "valid" in cache else 0
+        x = x + self.pos[T0:T0 + x.shape[1]]
+        mask = block_mask(kinds, valid, cache["valid"] if T0 else None).to(x.device)
+        layers = None
+        if cache is not None:
+            layers = cache.setdefault("layers", [dict() for _ in self.blocks])
+            cache["valid"] = torch.cat([cache["valid"], valid], 1) if T0 else valid
+        for i, blk in enumerate(self.blocks):
+            x = blk(x, mask, layers[i] if layers else None)
+        return self.ln_f(x)
+
+    def image_logits(self, h):                   # (B, N, d) -> (B, N, n_sub, C)
+        return self.img_head(h).view(*h.shape[:2], self.cfg.n_sub, 2 ** self.cfg.head_bits)
+
+    def forward(self, images, task, instr=None, act_in=None, image_targets=None, want_image=True):
+        """Teacher-forced pass. Returns (action logits (B, L, V) or None, image logits or None)."""
+        x, kinds, valid = self.context(images, task, instr, act_in)
+        n_ctx = x.shape[1]
+        if want_image:
+            q, qk = self._image_inputs(x.shape[0], image_targets)
+            x, kinds = torch.cat([x, q], 1), kinds + qk
+            valid = torch.cat([valid, torch.ones(q.shape[:2], dtype=torch.bool, device=q.device)], 1)
+        h = self.run(x, kinds, valid)
+        act = self.lm_head(h[:, n_ctx - act_in.shape[1]:n_ctx]) if act_in is not None else None
+        img = self.image_logits(h[:, n_ctx:]) if want_image else None
+        return act, img
+
+    # --- inference
+    @torch.no_grad()
+    def plan(self, images, instr, k=1, greedy=True, text=True, image=True):
+        """Closed-loop planning: greedy action words, then K subgoal images (one pass, or AR steps).
+        Returns action ids (B, L) or None, image sub-ids (B, K, N, n_sub) or None."""
+        B, dev = images.shape[0], images.device
+        task = torch.full((B, 1), VOCAB.stoi["<plan>"], device=dev)
+        x, kinds, valid = self.context([images], task, instr)
+        cache = {}
+        act = None
+        if text:
+            tok = torch.full((B, 1), VOCAB.bos, device=dev)
+            x, kinds, valid = torch.cat([x, self.word(tok)], 1), kinds + [-1], torch.cat([valid, valid[:, :1]], 1)
+            out, done = [], torch.zeros(B, dtype=torch.bool, device=dev)
+            for i in range(L_ACT):
+                h = self.run(x, kinds, valid, cache)
+                nxt = self.lm_head(h[:, -1]).argmax(-1)
+                nxt = torch.where(done, torch.full_like(nxt, VOCAB.pad), nxt)
+                out.append(nxt)
+                done |= nxt == VOCAB.eos
+                if i < L_ACT - 1:   # feed it back (kept to the training length L_ACT so positions line up)
+                    x, kinds, valid = self.word(nxt[:, None]), [-1], (nxt != VOCAB.pad)[:, None]
+            act = torch.stack(out, 1)
+        if not image:
+            return act, None
+        if not text:  # the context has not been run yet: it enters the cache with the image inputs below
+            x0, k0, v0 = x, kinds, valid
+        else:
+            x0, k0, v0 = x[:, :0], [], valid[:, :0]
+        if self.cfg.ar:
+            return act, self._ar_sample(x0, k0, v0, cache, B, k, greedy)
+        q, qk = self._image_inputs(B)
+        ones = torch.ones(q.shape[:2], dtype=torch.bool, device=dev)
+        h = self.run(torch.cat([x0, q], 1), k0 + qk, torch.cat([v0, ones], 1), cache)
+        ids, _ = onepass_sample(self.image_logits(h[:, -self.cfg.n_pos:]), k, greedy)
+        return act, ids
+
+    def _ar_sample(self, x0, k0, v0, cache, B, k, greedy):
+        """EVLP-AR (Janus-style): N sequential steps, each one position's sub-ids, reusing a KV cache."""
+        if x0.shape[1]:
+            self.run(x0, k0, v0, cache)
+        for layer in cache["layers"]:           # K samples share the prefix: repeat the cache K times
+            layer["k"], layer["v"] = layer["k"].repeat_interleave(k, 0), layer["v"].repeat_interleave(k, 0)
+        cache["valid"] = cache["valid"].repeat_interleave(k, 0)
+        tok = (self.img_bos + self.grid_pos[0]).expand(B * k, 1, -1)
+        ones = torch.ones(B * k, 1, dtype=torch.bool, device=tok.device)
+        out = []
+        for i in range(self.cfg.n_pos):
+            logits = self.image_logits(self.run(tok, [-1], ones, cache))[:, 0]     # (B*K, n_sub, C)
+            ids = logits.argmax(-1) if greedy else torch.distributions.Categorical(logits=logits).sample()
+            out.append(ids)
+            if i + 1 < self.cfg.n_pos:
+                tok = self._embed_sub(ids[:, None]) + self.grid_pos[i + 1]
+        return torch.stack(out, 1).view(B, k, self.cfg.n_pos, -1)
+
+# ----------------------------------------------------------------------------- losses (Sec. 2.2, 2.3)
+
+
+def _lm_loss(logits, targets):
+    """Mean over the L action words of -log P(a_i | a_<i, ...) (padding ignored)."""
+    return F.cross_entropy(logits.flatten(0, 1), targets.flatten(), ignore_index=VOCAB.pad)
+
+
+def _image_loss(logits, targets):
+    """-log P(x^(0:N) | ...), averaged per sub-token (a constant rescaling of the sum in Eq. 2)."""
+    return F.cross_entropy(logits.flatten(0, 2), targets.flatten())
+
+
+def _task(B, name, device):
+    return torch.full((B, 1), VOCAB.stoi[name], device=device)
+
+
+def idm_loss(model, b):
+    """Eq. 1, inverse dynamics: the action words between x_t and x_{t+1}."""
+    act, _ = model([b["x_t"], b["x_next"]], _task(len(b["x_t"]), "<idm>", b["x_t"].device),
+                   act_in=b["act_in"], want_image=False)
+    return _lm_loss(act, b["act"])
+
+
+def fdm_loss(model, b):
+    """Eq. 2, forward dynamics: the image tokens of x_{t+1} given x_t and the action."""
+    _, img = model([b["x_t"]], _task(len(b["x_t"]), "<fdm>", b["x_t"].device), act_in=b["act_in"],
+                   image_targets=b["tgt_next"])
+    return _image_loss(img, b["tgt_next"])
+
+
+def sft_loss(model, b):
+    """Eq. 3: action words and subgoal image tokens given the instruction g and x_t (flags drop either)."""
+    cfg = model.cfg
+    act, img = model([b["x_t"]], _task(len(b["x_t"]), "<plan>", b["x_t"].device), b["instr"],
+                     b["act_in"] if cfg.plan_text else None, image_targets=b["tgt_next"], want_image=cfg.generate)
+    loss = _lm_loss(act, b["act"]) if cfg.plan_text else 0.0
+    return loss + (_image_loss(img, b["tgt_next"]) if cfg.generate else 0.0), img
+
+
+def group_advantages(rewards, eps=1e-6):
+    """Rewards (B, K) -> advantages normalized within each group of K samples of one condition
+    (Algorithm 2 normalizes 'per batch'; per group removes the condition's difficulty). std = 0 gives 0."""
+    return (rewards - rewards.mean(1, keepdim=True)) / (rewards.std(1, keepdim=True, unbiased=False) + eps)
+
+
+def rl_loss(logp, advantages, n_tokens):
+    """Eq. 4: -1/K sum_k A_k log P(x^k | g, x_t, a_t); log P is divided by the token count so lambda is
+    independent of N."""
+    return -(advantages.detach() * logp / n_tokens).mean()
+
+
+def rsft_loss(model, b, reward_fn, cfg):
+    """Eq. 5 / Algorithm 2: L = L_SFT + lambda * L_RL, with the K samples drawn from the SAME forward
+    pass that gives the SFT image logits (the one-pass head makes the RL term almost free)."""
+    sft, logits = sft_loss(model, b)
+    ids, logp = onepass_sample(logits.detach(), cfg.samples)           # (B, K, N, S): no extra forward
+    logp = image_logprob(logits, ids)                                  # differentiable log P of each sample
+    rewards = reward_fn(ids, b)                                        # (B, K)
+    rl = rl_loss(logp, group_advantages(rewards), ids.shape[2] * ids.shape[3])
+    return (sft if cfg.sft else 0.0) + cfg.rl_weight * rl, rewards
+
+# ----------------------------------------------------------------------------- rewards (App. C.1, App. B.1)
+
+
+@dataclass
+class RewardConfig:
+    """Algorithm 1 hyper-parameters (pixel units at 64 x 64)."""
+    blur: int = 3            # Gaussian blur kernel before differencing
+    thresh: int = 30         # absdiff threshold (max over RGB channels, 0-255)
+    close: int = 3           # morphological closing kernel
+    min_area: int = 4        # smallest change region kept, in pixels
+    nms_iou: float = 0.5     # non-maximum suppression IoU
+    tau: float = 0.3         # a Hungarian match counts if IoU >= tau
+    lam: float = 1.0         # weight of the crop MSE (crops in [0, 1])
+    gamma: float = 0.5       # penalty per unmatched region
+    crop: int = 12           # crops are resized to crop x crop before the MSE
+
+
+def _as_uint8(img, name):
+    a = np.asarray(img)
+    if a.ndim != 3 or a.shape[2] != 3 or a.shape[0] < 4 or a.shape[1] < 4:
+        raise ValueError(f"{name} must be an HxWx3 image with H, W >= 4, got shape {a.shape}")
+    if a.dtype != np.uint8:
+        a = np.nan_to_num(a.astype(np.float64), nan=0.0, posinf=1.0, neginf=0.0)
+        a = (np.clip(a, 0, 1) * 255).round().astype(np.uint8) if a.max() <= 1.0 else np.clip(a, 0, 255).astype(np.uint8)
+    return a
+
+
+def box_iou(a, b):
+    """Pairwise IoU of boxes (n, 4) and (m, 4) given as x0, y0, x1, y1 (exclusive)."""
+    lt, rb = np.maximum(a[:, None, :2], b[None, :, :2]), np.minimum(a[:, None, 2:], b[None, :, 2:])
+    inter = np.clip(rb - lt, 0, None).prod(-1)
+    area = lambda x: (x[:, 2:] - x[:, :2]).prod(-1)
+    return inter / (area(a)[:, None] + area(b)[None] - inter + 1e-9)
+
+
+def detect_regions(x0, x1, rc=RewardConfig()):
+    """Dynamic regions between two frames: blur, absdiff, threshold, closing, contours -> boxes, NMS."""
+    k = (rc.blur, rc.blur)
+    diff = cv2.absdiff(cv2.GaussianBlur(x0, k, 0), cv2.GaussianBlur(x1, k, 0)).max(-1)
+    mask = cv2.morphologyEx((diff > rc.thresh).astype(np.uint8), cv2.MORPH_CLOSE, np.ones((rc.close, rc.close), np.uint8))
+    contours, _ = cv2.findContours(mask, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+    boxes = [(x, y, x + w, y + h) for x, y, w, h in map(cv2.boundingRect, contours) if w * h >= rc.min_area]
+    boxes = np.array(sorted(boxes, key=lambda b: -(b[2] - b[0]) * (b[3] - b[1])), np.float64).reshape(-1, 4)
+    keep = []
+    for i in range(len(boxes)):   # greedy NMS, largest first
+        if not keep or box_iou(boxes[i:i + 1], boxes[keep]).max() < rc.nms_iou:
+            keep.append(i)
+    return boxes[keep]
+
+
+def _crop(img, box, size):
+    x0, y0, x1, y1 = box.astype(int)
+    return cv2.resize(img[y0:max(y1, y0 + 1), x0:max(x1, x0 + 1)], (size, size), interpolation=cv2.INTER_AREA) / 255.0
+
+
+def dynamic_reward(x_t, x_gen, x_real, rc=RewardConfig(), return_details=False):
+    """Algorithm 1, dynamic-alignment reward: do the regions that change from x_t to the generated frame
+    match, in place and appearance, the regions that change in the real next frame?
+    r = (sum_M [IoU - lam * MSE(crops)] - gamma (|B_label| + |B_gen| - 2|M|)) / max(1, min(|B_label|, |B_gen|)).
+    Both-empty case (nothing changed, nothing imagined): r = 1, the score of one perfect match."""
+    x_t, x_gen, x_real = _as_uint8(x_t, "x_t"), _as_uint8(x_gen, "x_gen"), _as_uint8(x_real, "x_real")
+    if not x_t.shape == x_gen.shape == x_real.shape:
+        raise ValueError(f"frames must share one shape, got {x_t.shape}, {x_gen.shape}, {x_real.shape}")
+    b_label, b_gen = detect_regions(x_t, x_real, rc), detect_regions(x_t, x_gen, rc)
+    matches = []
+    if len(b_label) and len(b_gen):
+        iou = box_iou(b_label, b_gen)
+        rows, cols = linear_sum_assignment(-iou)
+        matches = [(i, j, iou[i, j]) for i, j in zip(rows, cols) if iou[i, j] >= rc.tau]
+    if not len(b_label) and not len(b_gen):
+        r = 1.0
+    else:
+        score = sum(v - rc.lam * np.mean((_crop(x_real, b_label[i], rc.crop) - _crop(x_gen, b_gen[j], rc.crop)) ** 2)
+                    for i, j, v in matches)
+        r = (score - rc.gamma * (len(b_label) + len(b_gen) - 2 * len(matches))) / max(1, min(len(b_label), len(b_gen)))
+    if return_details:
+        return float(r), {"label": b_label, "gen": b_gen, "matches": matches}
+    return float(r)
+
+
+def jpeg_kb(img, quality=95):
+    """JPEG size in kB: DDPO's compressibility (reward = -size) and incompressibility (+size), App. B.1."""
+    ok, buf = cv2.imencode(".jpg", _as_uint8(img, "img")[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, quality])
+    return len(buf) / 1000.0
+
+
+def psnr(a, b):
+    """PSNR in dB of uint8 images (..., H, W, 3); identical images give 100."""
+    mse = ((a.astype(np.float64) - b.astype(np.float64)) ** 2).reshape(len(a), -1).mean(1) if a.ndim == 4 else \
+        np.array([((a.astype(np.float64) - b.astype(np.float64)) ** 2).mean()])
+    return np.where(mse == 0, 100.0, 10 * np.log10(255.0 ** 2 / np.maximum(mse, 1e-12)))
+
+
+def ssim(a, b):
+    """Mean SSIM (Wang et al. 2004, 7x7 Gaussian window) of uint8 RGB images, per image."""
+    a, b = np.atleast_3d(a), np.atleast_3d(b)
+    a, b = (a[None], b[None]) if a.ndim == 3 else (a, b)
+    out = []
+    c1, c2 = (0.01 * 255) ** 2, (0.03 * 255) ** 2
+    for x, y in zip(a.astype(np.float64), b.astype(np.float64)):
+        blur = lambda z: cv2.GaussianBlur(z, (7, 7), 1.5)
+        mx, my = blur(x), blur(y)
+        vx, vy, cxy = blur(x * x) - mx ** 2, blur(y * y) - my ** 2, blur(x * y) - mx * my
+        out.append((((2 * mx * my + c1) * (2 * cxy + c2)) / ((mx ** 2 + my ** 2 + c1) * (vx + vy + c2))).mean())
+    return np.array(out)
+
+# ----------------------------------------------------------------------------- low-level policy (App. E)
+
+
+class Policy(nn.Module):
+    """Mini-CLIPort / Transporter: a fully convolutional net giving pick and place heatmaps over the image.
+    Conditioning: `language` (the planner's action words, by cross-attention from the bottleneck to the
+    words), `image` (the subgoal frame as extra input channels), `multimodal` (both; the paper's variant),
+    `instruction` (the high-level instruction alone: the end-to-end CLIPort baseline). The place pass also
+    sees a heatmap of the chosen pick, as Transporter conditions placing on the picked object."""
+
+    def __init__(self, cfg, mode):
+        super().__init__()
+        if mode not in ("language", "image", "multimodal", "instruction"):
+            raise ValueError(f"unknown policy mode {mode!r}")
+        c, self.mode = cfg.policy_width, mode
+        self.uses_goal, self.uses_text = mode in ("image", "multimodal"), mode != "image"
+        self.enc1 = nn.Conv2d(3 + 3 * self.uses_goal + 1, c, 3, padding=1)
+        self.enc2 = nn.Conv2d(c, 2 * c, 4, stride=2, padding=1)
+        self.enc3 = nn.Conv2d(2 * c, 4 * c, 4, stride=2, padding=1)
+        if self.uses_text:
+            self.word = nn.Embedding(len(VOCAB), 4 * c)
+            self.wpos = nn.Parameter(torch.randn(max(L_ACT, L_INSTR), 4 * c) * 0.02)
+            self.xattn = nn.MultiheadAttention(4 * c, 4, batch_first=True)
+        self.mid = nn.Conv2d(4 * c, 4 * c, 3, padding=1)
+        self.dec2 = nn.ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1)
+        self.dec1 = nn.ConvTranspose2d(4 * c, c, 4, stride=2, padding=1)
+        self.out = nn.Conv2d(2 * c, 1, 3, padding=1)
+
+    def forward(self, img, goal, text, pick_map):
+        """img, goal: (B, 3, S, S) in [0,1]; text: (B, L) word ids; pick_map: (B, 1, S, S) -> (B, S*S) logits."""
+        x = torch.cat([img * 2 - 1] + ([goal * 2 - 1] if self.uses_goal else []) + [pick_map], 1)
+        h1 = F.gelu(self.enc1(x))                                    # (B, c, S, S)
+        h2 = F.gelu(self.enc2(h1))                                   # (B, 2c, S/2, S/2)
+        h3 = F.gelu(self.enc3(h2))                                   # (B, 4c, S/4, S/4)
+        if self.uses_text:
+            B, C, H, W = h3.shape
+            words = self.word(text) + self.wpos[: text.shape[1]]
+            q = h3.flatten(2).transpose(1, 2)
+            att, _ = self.xattn(q, words, words, key_padding_mask=text == VOCAB.pad)
+            h3 = h3 + att.transpose(1, 2).view(B, C, H, W)
+        h3 = F.gelu(self.mid(h3))
+        u2 = F.gelu(self.dec2(h3))
+        u1 = F.gelu(self.dec1(torch.cat([u2, h2], 1)))
+        return self.out(torch.cat([u1, h1], 1)).flatten(1)
+
+    @staticmethod
+    def heatmap(xy, S, sigma=1.5):
+        """(B, 2) table coordinates -> (B, 1, S, S) Gaussian blob."""
+        g = torch.arange(S, dtype=torch.float32, device=xy.device) + 0.5
+        px = xy * S
+        d = (g[None, None, :] - px[:, 0, None, None]) ** 2 + (g[None, :, None] - px[:, 1, None, None]) ** 2
+        return torch.exp(-d / (2 * sigma ** 2))[:, None]
+
+    @torch.no_grad()
+    def act(self, img, goal, text):
+        """Greedy pick then place (table coordinates, (B, 2) each)."""
+        S = img.shape[-1]
+        zero = torch.zeros(img.shape[0], 1, S, S, device=img.device)
+        pick = _pixel_to_xy(self(img, goal, text, zero).argmax(-1), S)
+        place = _pixel_to_xy(self(img, goal, text, self.heatmap(pick, S)).argmax(-1), S)
+        return pick, place
+
+
+def _pixel_to_xy(idx, S):
+    return torch.stack([(idx % S).float() + 0.5, (idx // S).float() + 0.5], -1) / S
+
+
+def _xy_to_pixel(xy, S):
+    p = (xy * S).long().clamp(0, S - 1)
+    return p[:, 1] * S + p[:, 0]
+
+
+def policy_loss(policy, b):
+    """Cross-entropy of the expert pick and place pixels (App. E); the place pass sees the expert pick."""
+    S = b["x_t"].shape[-1]
+    text = b["instr"] if policy.mode == "instruction" else b["act"]
+    zero = torch.zeros(len(b["x_t"]), 1, S, S, device=b["x_t"].device)
+    lp = policy(b["x_t"], b["x_next"], text, zero)
+    lq = policy(b["x_t"], b["x_next"], text, Policy.heatmap(b["pick"], S))
+    return F.cross_entropy(lp, _xy_to_pixel(b["pick"], S)) + F.cross_entropy(lq, _xy_to_pixel(b["place"], S))
+
+# ----------------------------------------------------------------------------- data
+
+
+def _encode_texts(texts, length, truncate=False):
+    out = []
+    for t in texts:
+        words = str(t).split()
+        if truncate:
+            words = words[: length - 1]
+        out.append(VOCAB.encode(" ".join(words), length))
+    return torch.tensor(out, dtype=torch.long)
+
+
+def to_tensors(demos):
+    """envs.collect arrays -> torch tensors used by every stage (frames in [0, 1], word ids)."""
+    img = lambda a: torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255
+    act = _encode_texts(demos["action"], L_ACT)
+    return {"x_t": img(demos["x_t"]), "x_next": img(demos["x_next"]), "act": act,
+            "act_in": torch.cat([torch.full((len(act), 1), VOCAB.bos), act[:, :-1]], 1),
+            "instr": _encode_texts(demos["instruction"], L_INSTR),
+            "caption": _encode_texts(demos["caption"], L_CAPTION, truncate=True),
+            "pick": torch.from_numpy(demos["pick"]), "place": torch.from_numpy(demos["place"]),
+            "task": np.asarray(demos["task"]), "episode": np.asarray(demos["episode"])}
+
+
+def batch_of(D, idx, device="cpu"):
+    return {k: (v[idx].to(device) if torch.is_tensor(v) else v[idx]) for k, v in D.items()}
+
+
+def _family_of(tasks):
+    return np.array([envs.TASKS[t].family for t in tasks])
+
+# ----------------------------------------------------------------------------- checkpoints
+
+
+ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
+    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "head_bits"),
+    "semantic": ("image_size", "tok_down", "sem_dim"),
+    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "sem_dim", "group", "head_bits", "d_model",
+                "n_layer", "n_head", "use_semantic", "use_spatial", "ar"),
+    "policy": ("image_size", "policy_width"),
+}
+
+
+def save_ckpt(path, modules, cfg, metrics):
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    tmp = path + ".tmp"
+    torch.save({"config": asdict(cfg), "state": {k: m.state_dict() for k, m in modules.items()}, "metrics": metrics}, tmp)
+    os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
+
+
+def load_ckpt(path, modules, cfg, kind):
+    """Load state dicts saved by save_ckpt (weights_only=True: no code runs from the file)."""
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:
+        raise RuntimeError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}: {e}); delete it to retrain") from None
+    if not isinstance(ck, dict) or not {"config", "state", "metrics"} <= set(ck):
+        raise RuntimeError(f"checkpoint {path} is not an EVLP-mini checkpoint")
+    diff = {f: (ck["config"].get(f), getattr(cfg, f)) for f in ARCH_FIELDS[kind] if ck["config"].get(f) != getattr(cfg, f)}
+    if diff:
+        raise ValueError(f"checkpoint {path} was trained with another config {diff} (stored, now); "
+                         "use another --name or delete it")
+    for k, m in modules.items():
+        try:
+            m.load_state_dict(ck["state"][k])
+        except (KeyError, RuntimeError) as e:
+            raise ValueError(f"checkpoint {path} does not match the {k} model: {e}") from None
+    return ck["metrics"]
+
+# ----------------------------------------------------------------------------- training stages
+
+
+def _loop(params, steps, lr, desc, step_fn, cfg, log_every=0):
+    """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace."""
+    opt = torch.optim.AdamW([p for p in params if p.requires_grad], lr=lr, weight_decay=cfg.weight_decay)
+    trace = []
+    bar = tqdm(range(steps), desc=desc, leave=False, mininterval=1.0)
+    for step in bar:
+        for g in opt.param_groups:
+            g["lr"] = cosine_lr(step, steps, lr)
+        loss = step_fn(step)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], 1.0)
+        opt.step()
+        trace.append(loss.item())
+        if step % 20 == 0:
+            bar.set_postfix(loss=f"{trace[-1]:.3f}")
+    return trace
+
+
+def _sampler(n, batch, seed):
+    g = torch.Generator().manual_seed(seed)
+    return lambda: torch.randint(0, n, (batch,), generator=g)
+
+
+def train_tokenizer(cfg, D, V):
+    tok = Tokenizer(cfg).to(cfg.device)
+    frames = torch.cat([D["x_t"], D["x_next"]])
+    draw = _sampler(len(frames), 64, cfg.seed)
+    _loop(tok.parameters(), cfg.tok_steps, cfg.tok_lr, "tokenizer",
+          lambda s: tokenizer_loss(tok, frames[draw()].to(cfg.device), cfg)[0], cfg)
+    return tok, tokenizer_metrics(tok, V, cfg)
+
+
+def tokenizer_metrics(tok, V, cfg):
+    """Held-out reconstruction PSNR / SSIM per family and codebook perplexity."""
+    x = V["x_next"]
+    rec, ids = [], []
+    for i in range(0, len(x), 256):
+        t = tok.encode(x[i:i + 256].to(cfg.device))
+        ids.append(t.flatten().cpu())
+        rec.append(tok.decode(t).cpu())
+    u8 = lambda t: (t.permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
+    real, rec = u8(x), u8(torch.cat(rec))
+    p, s, fam = psnr(real, rec), ssim(real, rec), _family_of(V["task"])
+    counts = torch.bincount(torch.cat(ids), minlength=2 ** cfg.tok_bits).float()
+    prob = counts / counts.sum()
+    ppl = float(torch.exp(-(prob[prob > 0] * prob[prob > 0].log()).sum()))
+    return {"psnr": float(p.mean()), "ssim": float(s.mean()), "perplexity": ppl, "codes_used": int((counts > 0).sum()),
+            "per_family": {f: {"psnr": float(p[fam == f].mean()), "ssim": float(s[fam == f].mean())}
+                           for f in envs.FAMILIES if (fam == f).any()}}
+
+
+def train_semantic(cfg, D, V):
+    sem = SemanticEncoder(cfg).to(cfg.device)
+    draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
+
+    def step(s):
+        i = draw()
+        return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(D["caption"][i].to(cfg.device)),
+                           sem.t, sem.b)
+    _loop(sem.parameters(), cfg.sem_steps, 2e-3, "semantic", step, cfg)
+    return sem, semantic_metrics(sem, V, cfg)
+
+
+@torch.no_grad()
+def semantic_metrics(sem, V, cfg, n=64, trials=20):
+    """Held-out frame -> caption retrieval: top-1 among n candidates (random groups of distinct captions)."""
+    rng = np.random.default_rng(0)
+    caps = V["caption"]
+    hits = total = 0
+    for _ in range(trials):
+        idx = rng.choice(len(caps), size=min(n, len(caps)), replace=False)
+        sim = sem.embed_image(V["x_t"][idx].to(cfg.device)) @ sem.embed_text(caps[idx].to(cfg.device)).T
+        same = (caps[idx][:, None] == caps[idx][None]).all(-1)      # duplicate captions count as correct
+        hits += int(same[torch.arange(len(idx)), sim.argmax(1).cpu()].sum())
+        total += len(idx)
+    return {"retrieval_top1": hits / total, "candidates": min(n, len(caps))}
+
+
+def add_image_targets(D, tok, cfg):
+    """Tokenize every next frame once (cached for all planner stages)."""
+    ids = torch.cat([tok.encode(D["x_next"][i:i + 256].to(cfg.device)).cpu() for i in range(0, len(D["x_next"]), 256)])
+    D["tgt_next"] = ids_to_targets(ids, cfg)
+    return D
+
+
+def train_planner(cfg, model, D, stage, steps, reward_fn=None):
+    """One planner stage: 'pretrain' (IDM + FDM, Sec. 2.2), 'sft' (Eq. 3) or 'rsft' (Eq. 5)."""
+    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4}[stage])
+    rewards = []
+
+    def step(s):
+        b = batch_of(D, draw(), cfg.device)
+        if stage == "pretrain":
+            loss = 0.0
+            if cfg.idm:
+                loss = loss + idm_loss(model, b)
+            if cfg.fdm and cfg.generate:
+                loss = loss + fdm_loss(model, b)
+            return loss
+        if stage == "sft":
+            return sft_loss(model, b)[0]
+        loss, r = rsft_loss(model, b, reward_fn, cfg)
+        rewards.append(float(r.mean()))
+        return loss
+    trace = _loop(model.parameters(), steps, cfg.lr, stage, step, cfg)
+    return {"loss": trace, "train_reward": rewards}
+
+
+def make_reward_fn(tok, cfg):
+    """(sampled sub-ids (B, K, N, S), batch) -> rewards (B, K): decode each sample, score it (App. C.1 / B.1)."""
+    def reward(ids, b):
+        B, K = ids.shape[:2]
+        with torch.no_grad():
+            gen = tok.decode(targets_to_ids(ids, cfg).flatten(0, 1))
+        gen = (gen.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8).reshape(B, K, *gen.shape[2:], 3)
+        x_t = (b["x_t"].permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+        x_n = (b["x_next"].permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+        if cfg.reward == "dynamic":
+            r = [[dynamic_reward(x_t[i], gen[i, k], x_n[i]) for k in range(K)] for i in range(B)]
+        elif cfg.reward in ("compress", "incompress"):
+            sign = -1.0 if cfg.reward == "compress" else 1.0
+            r = [[sign * jpeg_kb(gen[i, k]) for k in range(K)] for i in range(B)]
+        else:
+            raise ValueError(f"unknown reward {cfg.reward!r}")
+        return torch.tensor(r, dtype=torch.float32, device=ids.device)
+    return reward
+
+
+@torch.no_grad()
+def planner_metrics(model, tok, V, cfg, reward=True):
+    """Held-out: action exact match (IDM and plan), subgoal PSNR / SSIM / dynamic reward, FDM vs copy-x_t."""
+    model.eval()
+    n = min(len(V["x_t"]), 256)
+    b = batch_of(V, torch.arange(n), cfg.device)
+    out = {}
+    u8 = lambda t: (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+    x_t, x_n = u8(b["x_t"]), u8(b["x_next"])
+    truth = [VOCAB.decode(a) for a in b["act"].tolist()]
+    if cfg.idm:
+        act, _ = model([b["x_t"], b["x_next"]], _task(n, "<idm>", cfg.device), act_in=b["act_in"], want_image=False)
+        pred = [VOCAB.decode(a) for a in act.argmax(-1).tolist()]   # teacher-forced argmax
+        out["idm_exact"] = float(np.mean([p == t for p, t in zip(pred, truth)]))
+        common = max(set(truth), key=truth.count)
+        out["idm_most_frequent_baseline"] = float(np.mean([t == common for t in truth]))
+    if cfg.generate and cfg.fdm:
+        _, img = model([b["x_t"]], _task(n, "<fdm>", cfg.device), act_in=b["act_in"], image_targets=b["tgt_next"])
+        gen = u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
+        out["fdm_psnr"], out["copy_xt_psnr"] = float(psnr(gen, x_n).mean()), float(psnr(x_t, x_n).mean())
+        out["fdm_token_acc"] = float((img.argmax(-1) == b["tgt_next"]).float().mean())
+    act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=cfg.plan_text, image=cfg.generate)
+    if act is not None:
+        out["plan_exact"] = float(np.mean([VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)]))
+    if ids is not None:
+        gen = u8(tok.decode(targets_to_ids(ids[:, 0], cfg)))
+        out["subgoal_psnr"], out["subgoal_ssim"] = float(psnr(gen, x_n).mean()), float(ssim(gen, x_n).mean())
+        if reward:
+            out["subgoal_reward"] = float(np.mean([dynamic_reward(a, g, c) for a, g, c in zip(x_t, gen, x_n)]))
+    model.train()
+    return out
+
+
+def train_policy(cfg, mode, D, V):
+    pol = Policy(cfg, mode).to(cfg.device)
+    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5)
+    trace = _loop(pol.parameters(), cfg.policy_steps, 2e-3, f"policy-{mode}",
+                  lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device)), cfg)
+    return pol, {"loss": trace[-20:], **policy_metrics(pol, V, cfg)}
+
+
+@torch.no_grad()
+def policy_metrics(pol, V, cfg):
+    """Held-out single-step accuracy: pick within 0.03 of the expert pick, place within 0.05 of it."""
+    n = min(len(V["x_t"]), 512)
+    b = batch_of(V, torch.arange(n), cfg.device)
+    pick, place = pol.act(b["x_t"], b["x_next"], b["instr"] if pol.mode == "instruction" else b["act"])
+    return {"pick_acc": float(((pick - b["pick"]).norm(dim=-1) < 0.03).float().mean()),
+            "place_acc": float(((place - b["place"]).norm(dim=-1) < 0.05).float().mean())}
+
+# ----------------------------------------------------------------------------- closed-loop evaluation (Sec. 3)
+
+
+class System:
+    """A planner (or none) plus an actor; `act` is all the evaluation loop sees of it.
+    actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor)."""
+
+    def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True):
+        self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
+        self.text, self.image = text, image
+
+    @torch.no_grad()
+    def act(self, frames, instructions):
+        """frames (B, S, S, 3) uint8, instructions list[str] -> texts or None, subgoals (B,S,S,3) or None,
+        pick/place (B, 2) arrays or None (the oracle actor grounds the texts itself)."""
+        dev = self.cfg.device
+        x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(dev) / 255
+        instr = _encode_texts(instructions, L_INSTR).to(dev)
+        texts = subgoals = None
+        goal_img, words = x, instr
+        if self.planner is not None:
+            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image)
+            if act is not None:
+                texts = [VOCAB.decode(a) for a in act.tolist()]
+                words = act
+            if ids is not None:
+                goal_img = self.tok.decode(targets_to_ids(ids[:, 0], self.cfg))
+                subgoals = (goal_img.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+        if self.actor == "oracle":
+            return texts, subgoals, None, None
+        if self.actor.mode in ("language", "multimodal") and act is None:
+            raise ValueError(f"{self.actor.mode} policy needs a planner that writes actions")
+        pick, place = self.actor.act(x, goal_img, words if self.actor.mode != "instruction" else instr)
+        return texts, subgoals, pick.cpu().numpy(), place.cpu().numpy()
+
+
+def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
+    """Closed loop on held-out test seeds (odd, from 10001): act, step, until success or max_steps.
+    Runs all episodes of a task as one batch. Ungroundable text counts as a failed step and goes on."""
+    tasks = list(envs.TASKS) if tasks is None else tasks
+    per_task = {}
+    for task in tqdm(tasks, desc=f"eval {system.name}", disable=not progress, leave=False):
+        es = [envs.BlockWorldEnv(task) for _ in range(episodes)]
+        obs = [e.reset(seed=seed + 2 * i)[0]["image"] for i, e in enumerate(es)]
+        live = list(range(episodes))
+        stats = {k: [] for k in ("valid", "exact", "psnr", "ssim", "reward", "grounding_errors")}
+        while live:
+            texts, subgoals, picks, places = system.act(np.stack([obs[i] for i in live]), [es[i].instruction for i in live])
+            for n, i in enumerate(live):
+                e = es[i]
+                if texts is not None:
+                    stats["valid"].append(texts[n] in e.valid_actions())
+                    stats["exact"].append(texts[n] == e.oracle_step()[0])
+                if picks is None:
+                    try:
+                        g = e.ground(texts[n])
+                        a = np.array([*g[0], *g[1]], np.float32) if g else None
+                    except envs.GroundingError:
+                        a = None
+                        stats["grounding_errors"].append(1)
+                else:
+                    a = np.array([*picks[n], *places[n]], np.float32)
+                prev = obs[i]
+                if a is None:   # a failed step: nothing moves, the step still counts
+                    e.steps += 1
+                    term, trunc = e.is_success(), e.steps >= e.max_steps
+                else:
+                    o, _, term, trunc, _ = e.step(a)
+                    obs[i] = o["image"]
+                if subgoals is not None:
+                    stats["psnr"].append(float(psnr(subgoals[n], obs[i])[0]))
+                    stats["ssim"].append(float(ssim(subgoals[n], obs[i])[0]))
+                    stats["reward"].append(dynamic_reward(prev, subgoals[n], obs[i]))
+                e._done = term or trunc
+            live = [i for i in live if not es[i]._done]
+        per_task[task] = {"sr": float(np.mean([e.is_success() for e in es])),
+                          **{k: float(np.mean(v)) if v else None for k, v in stats.items() if k != "grounding_errors"},
+                          "grounding_errors": len(stats["grounding_errors"])}
+    fam = {f: float(np.mean([v["sr"] for t, v in per_task.items() if envs.TASKS[t].family == f]))
+           for f in envs.FAMILIES if any(envs.TASKS[t].family == f for t in per_task)}
+    keys = ("valid", "exact", "psnr", "ssim", "reward")
+    mean = {k: float(np.mean([v[k] for v in per_task.values() if v[k] is not None]))
+            for k in keys if any(v[k] is not None for v in per_task.values())}
+    return {"sr_mean": float(np.mean(list(fam.values()))), "sr_family": fam, "per_task": per_task, **mean}
+
+# ----------------------------------------------------------------------------- the pipeline
+
+
+def _stage_done(path):
+    return os.path.exists(path)
+
+
+def pipeline(cfg, progress=True):
+    """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
+    Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining."""
+    torch.set_num_threads(cfg.threads)
+    set_seed(cfg.seed)
+    run = os.path.join("runs", cfg.name)
+    os.makedirs(run, exist_ok=True)
+    mpath = os.path.join(run, "metrics.json")
+    metrics = json.load(open(mpath)) if os.path.exists(mpath) else {}
+    metrics.setdefault("stages", {})
+    timers = metrics.setdefault("seconds", {})
+
+    def timed(name, fn):
+        t0 = time.perf_counter()
+        out = fn()
+        timers[name] = timers.get(name, 0.0) + time.perf_counter() - t0
+        return out
+
+    def stage(name, kind, modules, train):
+        """Load runs/<name>/<stage>.pt if it exists, else train and save it."""
+        path = os.path.join(run, f"{name}.pt")
+        if _stage_done(path):
+            metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
+            return
+        m = timed(name, train)
+        save_ckpt(path, modules, cfg, m)
+        metrics["stages"][name] = m
+        json.dump(metrics, open(mpath, "w"), indent=1)
+        if progress:
+            print(f"[{name}] {time.strftime('%H:%M:%S')} {_short(m)}")
+
+    demo_path = os.path.join(run, "demos.npz")
+    if not os.path.exists(demo_path):
+        demos = timed("collect", lambda: envs.collect(list(envs.TASKS), cfg.episodes, seed=0, image_size=cfg.image_size,
+                                                      progress=progress))
+        envs.save_npz(demo_path, demos)
+    D_all = to_tensors(envs.load_npz(demo_path))
+    tr, va = envs.split_by_episode({k: v for k, v in D_all.items()})
+    D, V = tr, va
+
+    tok = Tokenizer(cfg).to(cfg.device)
+    stage("tokenizer", "tokenizer", {"tokenizer": tok}, lambda: _train_into(tok, train_tokenizer(cfg, D, V)))
+    tok.eval().requires_grad_(False)
+    sem = SemanticEncoder(cfg).to(cfg.device)
+    stage("semantic", "semantic", {"semantic": sem}, lambda: _train_into(sem, train_semantic(cfg, D, V)))
+    sem.eval().requires_grad_(False)
+    D, V = timed("tokenize", lambda: (add_image_targets(D, tok, cfg), add_image_targets(V, tok, cfg)))
+
+    model = EVLP(cfg, tok, sem).to(cfg.device)
+    reward_fn = make_reward_fn(tok, cfg)
+    for name, steps, on in (("pretrain", cfg.pretrain_steps, cfg.idm or cfg.fdm),
+                            ("sft", cfg.sft_steps, cfg.sft),
+                            ("rsft", cfg.rsft_steps, cfg.rl and cfg.generate and not cfg.ar)):
+        if on and steps > 0:
+            stage(f"planner_{name}", "planner", {"planner": model},
+                  lambda: {**train_planner(cfg, model, D, name, steps, reward_fn), **planner_metrics(model, tok, V, cfg)})
+    model.eval()
+
+    mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
+    pol = Policy(cfg, mode).to(cfg.device)
+    stage(f"policy_{mode}", "policy", {"policy": pol}, lambda: _train_into(pol, train_policy(cfg, mode, D, V)))
+    pol.eval()
+
+    system = System(cfg.name, cfg, tok, model if mode != "instruction" else None, pol,
+                    text=cfg.plan_text, image=cfg.generate)
+    if "eval" not in metrics or metrics["eval"].get("episodes") != cfg.eval_episodes:
+        metrics["eval"] = timed("eval", lambda: {**evaluate(system, episodes=cfg.eval_episodes, progress=progress),
+                                                 "episodes": cfg.eval_episodes})
+    metrics["config"] = asdict(cfg)
+    metrics["seconds"]["total"] = sum(v for k, v in timers.items() if k != "total")
+    json.dump(metrics, open(mpath, "w"), indent=1)
+    return metrics, (tok, sem, model, pol)
+
+
+def _train_into(module, result):
+    """Stages train a fresh module; copy its weights into the pipeline's instance and return the metrics."""
+    trained, m = result
+    module.load_state_dict(trained.state_dict())
+    return m
+
+
+def _short(m):
+    return {k: (round(v, 3) if isinstance(v, float) else v) for k, v in m.items() if not isinstance(v, (list, dict))}
+
+
+def print_sr_table(metrics):
+    ev = metrics["eval"]
+    print(f"\nclosed-loop SR over {ev['episodes']} test episodes per task (mean {ev['sr_mean']:.3f})")
+    print(" | ".join(f"{f:>8s}" for f in ev["sr_family"]))
+    print(" | ".join(f"{v:8.3f}" for v in ev["sr_family"].values()))
+    for t, v in ev["per_task"].items():
+        print(f"  {t:24s} SR {v['sr']:.2f}" + (f"  LA {v['valid']:.2f}" if v.get("valid") is not None else ""))
+
+# ----------------------------------------------------------------------------- benchmarks (table 6, SPEC section 5)
+
+
+def _time(fn, repeat=3):
+    fn()
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+@torch.no_grad()
+def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
+    """Seconds to produce K decoded subgoal images for one observation, one-pass vs AR, SAME weights."""
+    one = EVLP(replace(cfg, ar=False), tok, sem).eval()
+    ar = EVLP(replace(cfg, ar=True), tok, sem).eval()
+    if weights is not None:
+        one.load_state_dict(weights)
+    ar.load_state_dict(one.state_dict(), strict=False)   # AR adds only its input embeddings
+    x = torch.rand(1, 3, cfg.image_size, cfg.image_size)
+    instr = _encode_texts(["stack all the blocks"], L_INSTR)
+    out = {}
+    for name, m in (("onepass", one), ("ar", ar)):
+        for k in k_list:
+            def run():
+                _, ids = m.plan(x, instr, k=k, greedy=False, text=False)
+                tok.decode(targets_to_ids(ids[0], cfg))
+            out[f"{name}_{k}_s"] = _time(run, repeat=3 if name == "onepass" else 1)
+    return out
+
+
+def bench(quick_mode=False, out_path="results/bench.json"):
+    """python evlp.py bench: sampling efficiency (one-pass vs AR over K and N), stage throughput, env and
+    reward speed, peak memory. Writes results/bench.json and results/bench.png."""
+    import resource
+    torch.set_num_threads(2)
+    set_seed(0)
+    cfg = Config()
+    if quick_mode:
+        cfg = replace(quick(cfg), tok_steps=5)
+    res = {"command": "python evlp.py bench" + (" --quick" if quick_mode else ""), "threads": 2}
+    weights, tok, sem = None, Tokenizer(cfg).eval(), SemanticEncoder(cfg).eval()
+    ck = os.path.join("runs", cfg.name, "planner_rsft.pt")
+    if os.path.exists(ck) and not quick_mode:   # trained weights when the default pipeline has run
+        load_ckpt(os.path.join("runs", cfg.name, "tokenizer.pt"), {"tokenizer": tok}, cfg, "tokenizer")
+        load_ckpt(os.path.join("runs", cfg.name, "semantic.pt"), {"semantic": sem}, cfg, "semantic")
+        w = torch.load(ck, map_location="cpu", weights_only=True)["state"]["planner"]
+        weights, res["weights"] = w, ck
+    res["n_tokens"] = cfg.n_pos
+    res.update(sampling_times(cfg, tok, sem, (1, 8), weights))
+    res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
+    res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]
+    # scaling with K (one-pass; AR at K = 1, 8 above) and with N (group size changes the positions)
+    ks = (1, 4, 16, 64) if not quick_mode else (1, 8)
+    kt = sampling_times(cfg, tok, sem, ks)
+    res["scaling_k"] = {k: {"onepass_s": kt[f"onepass_{k}_s"], "ar_s": kt[f"ar_{k}_s"]} for k in ks}
+    res["scaling_n"] = {}
+    for g in ((4, 2, 1) if not quick_mode else (4, 2)):
+        c = replace(cfg, group=g)
+        t = sampling_times(c, tok, sem, (1,))
+        res["scaling_n"][c.n_pos] = {"onepass_s": t["onepass_1_s"], "ar_s": t["ar_1_s"]}
+    # the reward and the world
+    rng = np.random.default_rng(0)
+    d = envs.collect(["move-all-to-area"], 4, seed=0)
+    trip = [(d["x_t"][i], d["x_next"][(i + 1) % len(d["x_t"])], d["x_next"][i]) for i in range(len(d["x_t"]))]
+    n = 200
+    t0 = time.perf_counter()
+    for i in range(n):
+        dynamic_reward(*trip[i % len(trip)])
+    res["reward_ms"] = (time.perf_counter() - t0) / n * 1000
+    res.update({f"env_{k}": v for k, v in envs.bench(1.0 if quick_mode else 2.0).items()})
+    # training throughput of every stage (samples/s)
+    D = to_tensors(envs.collect(list(envs.TASKS), 2, seed=0))
+    D = add_image_targets(D, tok, cfg)
+    model = EVLP(cfg, tok, sem)
+    reward_fn = make_reward_fn(tok, cfg)
+    steps = 2 if quick_mode else 4
+    thr = {}
+    for name, fn, bs in (
+            ("tokenizer", lambda: tokenizer_loss(tok.train(), D["x_t"][:64], cfg)[0], 64),
+            ("semantic", lambda: siglip_loss(sem.embed_image(D["x_t"][:64]), sem.embed_text(D["caption"][:64]), sem.t, sem.b), 64),
+            ("pretrain", lambda: idm_loss(model, batch_of(D, torch.arange(cfg.batch))) + fdm_loss(model, batch_of(D, torch.arange(cfg.batch))), cfg.batch),
+            ("sft", lambda: sft_loss(model, batch_of(D, torch.arange(cfg.batch)))[0], cfg.batch),
+            ("rsft", lambda: rsft_loss(model, batch_of(D, torch.arange(cfg.batch)), reward_fn, cfg)[0], cfg.batch),
+            ("policy", lambda: policy_loss(Policy(cfg, "multimodal"), batch_of(D, torch.arange(cfg.batch))), cfg.batch)):
+        def one():
+            fn().backward()
+        thr[name] = bs / _time(one, steps)
+    tok.eval()
+    res["train_samples_per_s"] = thr
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    _plot_bench(res, out_path.replace(".json", ".png"))
+    print_bench(res)
+    return res
+
+
+def print_bench(res):
+    print(f"\nsubgoal sampling, N = {res['n_tokens']} image positions (seconds, 2 CPU threads)")
+    print(f"{'':10s} {'1 image':>9s} {'8 images':>9s}   paper table 6 (1.5B, GPU): one-pass 0.11 / 0.13 s, AR 5.33 / 42.64 s")
+    for m in ("onepass", "ar"):
+        print(f"{m:10s} {res[f'{m}_1_s']:9.4f} {res[f'{m}_8_s']:9.4f}")
+    print(f"one-pass 8/1 = {res['onepass_8_over_1']:.2f}x (target <= 1.3; paper 1.18x)   "
+          f"AR/one-pass at K=8 = {res['ar_over_onepass_8']:.1f}x (target >= 20; paper 328x)")
+    print(f"reward {res['reward_ms']:.3f} ms/triple | env {res['env_env_steps_per_s']:.0f} steps/s | "
+          f"collect {res['env_collect_episodes_per_s']:.0f} episodes/s | peak RSS {res['peak_rss_mb']:.0f} MB")
+    print("training samples/s: " + ", ".join(f"{k} {v:.0f}" for k, v in res["train_samples_per_s"].items()))
+
+
+def _plot_bench(res, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    for key, a, label in (("scaling_k", ax[0], "K samples"), ("scaling_n", ax[1], "N image positions")):
+        xs = sorted(res[key], key=float)
+        for m in ("onepass", "ar"):
+            a.plot([float(x) for x in xs], [res[key][x][f"{m}_s"] for x in xs], "o-", label=m)
+        a.set(xscale="log", yscale="log", xlabel=label, ylabel="seconds")
+        a.legend()
+    fig.suptitle("subgoal sampling cost: one forward pass vs autoregressive (KV cache)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+# ----------------------------------------------------------------------------- command line
+
+
+def _config_from_args(args):
+    cfg = Config()
+    if args.quick:
+        cfg = quick(cfg)
+    overrides = {}
+    for f in fields(Config):
+        v = getattr(args, f.name, None)
+        if v is not None:
+            overrides[f.name] = v
+    cfg = replace(cfg, **overrides)
+    if args.quick and "name" not in overrides:
+        cfg = replace(cfg, name="quick")
+    return cfg
+
+
+def _device(name):
+    if name == "cuda" and not torch.cuda.is_available():
+        raise SystemExit("--device cuda: no CUDA device here")
+    if name == "mps" and not torch.backends.mps.is_available():
+        raise SystemExit("--device mps: no MPS device here")
+    return name
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
+    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench"])
+    ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
+    for f in fields(Config):
+        kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
+        ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")
+    args = ap.parse_args(argv)
+    if args.command == "bench":
+        return bench(args.quick)
+    cfg = _config_from_args(args)
+    _device(cfg.device)
+    t0 = time.perf_counter()
+    metrics, _ = pipeline(cfg)
+    print_sr_table(metrics)
+    print(f"\nwall time {time.perf_counter() - t0:.0f} s; stage seconds: "
+          + ", ".join(f"{k} {v:.0f}" for k, v in metrics["seconds"].items()))
+    return metrics
+
+
+if __name__ == "__main__":
+    main()
