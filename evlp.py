@@ -69,9 +69,9 @@ class Config:
     batch: int = 32                 # planner batch size
     lr: float = 1e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
-    pretrain_steps: int = 600       # IDM + FDM joint pretraining steps (Sec. 2.2)
+    pretrain_steps: int = 500       # IDM + FDM joint pretraining steps (Sec. 2.2)
     sft_steps: int = 500            # SFT steps (Eq. 3)
-    rsft_steps: int = 300           # RSFT steps (Eq. 5)
+    rsft_steps: int = 250           # RSFT steps (Eq. 5)
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
     reward: str = "dynamic"         # dynamic | compress | incompress
@@ -89,7 +89,7 @@ class Config:
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
     policy_steps: int = 800         # policy training steps
-    policy_width: int = 32          # policy conv channels
+    policy_width: int = 16          # policy conv channels
     # evaluation
     eval_episodes: int = 20         # closed-loop test episodes per task (odd seeds from 10001)
 
@@ -570,7 +570,9 @@ def sft_loss(model, b):
 def group_advantages(rewards, eps=1e-6):
     """Rewards (B, K) -> advantages normalized within each group of K samples of one condition
     (Algorithm 2 normalizes 'per batch'; per group removes the condition's difficulty). std = 0 gives 0."""
-    return (rewards - rewards.mean(1, keepdim=True)) / (rewards.std(1, keepdim=True, unbiased=False) + eps)
+    std = rewards.std(1, keepdim=True, unbiased=False)
+    adv = (rewards - rewards.mean(1, keepdim=True)) / (std + eps)
+    return torch.where(std > eps, adv, torch.zeros_like(adv))   # equal rewards carry no signal (and no rounding noise)
 
 
 def rl_loss(logp, advantages, n_tokens):
@@ -719,8 +721,8 @@ class Policy(nn.Module):
             self.wpos = nn.Parameter(torch.randn(max(L_ACT, L_INSTR), 4 * c) * 0.02)
             self.xattn = nn.MultiheadAttention(4 * c, 4, batch_first=True)
         self.mid = nn.Conv2d(4 * c, 4 * c, 3, padding=1)
-        self.dec2 = nn.ConvTranspose2d(4 * c, 2 * c, 4, stride=2, padding=1)
-        self.dec1 = nn.ConvTranspose2d(4 * c, c, 4, stride=2, padding=1)
+        self.dec2 = nn.ConvTranspose2d(4 * c, 2 * c, 2, stride=2)   # k = stride: cheap, no checkerboard
+        self.dec1 = nn.ConvTranspose2d(4 * c, c, 2, stride=2)
         self.out = nn.Conv2d(2 * c, 1, 3, padding=1)
 
     def forward(self, img, goal, text, pick_map):

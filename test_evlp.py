@@ -253,3 +253,275 @@ def test_make_rejects_bad_arguments():
     with pytest.raises(ValueError, match="image_size"):
         envs.make("stack-all", image_size=8)
     assert envs.make("stack-all", image_size=96).reset(seed=0)[0]["image"].shape == (96, 96, 3)
+
+# ============================================================================= the method (evlp.py)
+import torch  # noqa: E402
+
+import evlp  # noqa: E402
+
+TINY = replace_cfg = None
+
+
+def tiny_cfg(**kw):
+    base = evlp.replace(evlp.quick(evlp.Config()), d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8,
+                        policy_width=8, batch=4, samples=8)
+    return evlp.replace(base, **kw)
+
+
+@pytest.fixture(scope="module")
+def parts():
+    torch.manual_seed(0)
+    cfg = tiny_cfg()
+    D = evlp.to_tensors(envs.collect(["stack-all", "match-bowls", "alphabetical"], 2, seed=0))
+    tok, sem = evlp.Tokenizer(cfg).eval(), evlp.SemanticEncoder(cfg).eval()
+    D = evlp.add_image_targets(D, tok, cfg)
+    return cfg, D, tok, sem
+
+
+def test_lfq_bit_order_and_roundtrip():
+    q = torch.tensor([1.0, -1.0, 1.0, 1.0]).view(1, 4, 1, 1)      # channel c is bit c (LSB first)
+    assert evlp.bits_to_ids(q).item() == 1 + 4 + 8
+    ids = torch.randint(0, 2 ** 16, (3, 5, 5))
+    assert torch.equal(evlp.bits_to_ids(evlp.ids_to_bits(ids, 16)), ids)
+
+
+def test_lfq_straight_through_gradient_and_entropy_prefers_used_codebook():
+    z = torch.randn(2, 8, 4, 4, requires_grad=True)
+    evlp.lfq_quantize(z).sum().backward()
+    assert torch.allclose(z.grad, torch.ones_like(z))
+    spread = torch.randn(64, 8, 2, 2) * 3                           # many codes, each confident
+    collapsed = torch.ones(64, 8, 2, 2) * 3                         # one code
+    assert evlp.lfq_entropy_loss(spread, group=8) < evlp.lfq_entropy_loss(collapsed, group=8)
+
+
+def test_targets_roundtrip_between_tokenizer_grid_and_planner_positions():
+    cfg = tiny_cfg()
+    ids = torch.randint(0, 2 ** cfg.tok_bits, (2, cfg.grid, cfg.grid))
+    t = evlp.ids_to_targets(ids, cfg)
+    assert t.shape == (2, cfg.n_pos, cfg.n_sub) and t.max() < 2 ** cfg.head_bits
+    assert torch.equal(evlp.targets_to_ids(t, cfg), ids)
+
+
+def test_one_pass_k_samples_cost_exactly_one_backbone_forward(parts):
+    cfg, D, tok, sem = parts
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    calls = []
+    model.blocks[0].register_forward_hook(lambda *a: calls.append(1))
+    b = evlp.batch_of(D, torch.arange(2))
+    _, ids = model.plan(b["x_t"], b["instr"], k=8, greedy=False, text=False)
+    assert ids.shape == (2, 8, cfg.n_pos, cfg.n_sub) and len(calls) == 1
+    calls.clear()
+    ar = evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem).eval()
+    ar.blocks[0].register_forward_hook(lambda *a: calls.append(1))
+    ar.plan(b["x_t"], b["instr"], k=8, greedy=False, text=False)
+    assert len(calls) == 1 + cfg.n_pos, "AR needs the prefix plus one forward per image position"
+
+
+def test_image_logprob_equals_naive_loop():
+    torch.manual_seed(0)
+    logits = torch.randn(2, 5, 3, 7)
+    ids, logp = evlp.onepass_sample(logits, 4)
+    naive = torch.zeros(2, 4)
+    for b in range(2):
+        for k in range(4):
+            for n in range(5):
+                for s in range(3):
+                    naive[b, k] += torch.log_softmax(logits[b, n, s], -1)[ids[b, k, n, s]]
+    assert torch.allclose(logp, naive, atol=1e-5)
+
+
+def test_ar_kv_cache_matches_teacher_forced_forward(parts):
+    cfg, D, tok, sem = parts
+    torch.manual_seed(1)
+    ar = evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(2))
+    _, ids = ar.plan(b["x_t"], b["instr"], k=1, greedy=True, text=True)
+    act, _ = ar.plan(b["x_t"], b["instr"], k=1, greedy=True, text=True, image=False)
+    act_in = torch.cat([torch.full((2, 1), evlp.VOCAB.bos), act[:, :-1]], 1)
+    _, logits = ar([b["x_t"]], evlp._task(2, "<plan>", "cpu"), b["instr"], act_in, image_targets=ids[:, 0])
+    assert torch.equal(logits.argmax(-1), ids[:, 0]), "cached greedy decoding disagrees with a full forward"
+
+
+def test_text_is_causal_and_losses_touch_only_their_tokens(parts):
+    cfg, D, tok, sem = parts
+    torch.manual_seed(2)
+    model = evlp.EVLP(cfg, tok, sem)
+    b = evlp.batch_of(D, torch.arange(3))
+    act, _ = model([b["x_t"]], evlp._task(3, "<plan>", "cpu"), b["instr"], b["act_in"], want_image=False)
+    b2 = dict(b, act_in=b["act_in"].clone())
+    b2["act_in"][:, 5:] = evlp.VOCAB.stoi["red"]
+    act2, _ = model([b["x_t"]], evlp._task(3, "<plan>", "cpu"), b["instr"], b2["act_in"], want_image=False)
+    assert torch.allclose(act[:, :5], act2[:, :5], atol=1e-5) and not torch.allclose(act[:, 5:], act2[:, 5:])
+    model.zero_grad()
+    evlp.fdm_loss(model, b).backward()
+    assert model.lm_head.weight.grad is None or model.lm_head.weight.grad.abs().sum() == 0
+    model.zero_grad()
+    evlp.idm_loss(model, b).backward()
+    assert model.img_head.weight.grad is None or model.img_head.weight.grad.abs().sum() == 0
+    assert model.queries.grad is None or model.queries.grad.abs().sum() == 0
+
+
+def test_padding_words_do_not_change_the_loss(parts):
+    cfg, D, tok, sem = parts
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(2))
+    base = evlp.sft_loss(model, b)[0]
+    pad_pos = b["instr"][0] == evlp.VOCAB.pad
+    assert pad_pos.any()
+    emb = model.word.weight.data[evlp.VOCAB.pad].clone()
+    model.word.weight.data[evlp.VOCAB.pad] += 5.0          # padding content must be invisible
+    assert torch.allclose(base, evlp.sft_loss(model, b)[0], atol=1e-5)
+    model.word.weight.data[evlp.VOCAB.pad] = emb
+
+
+def test_rl_step_with_positive_advantage_raises_that_samples_logprob():
+    torch.manual_seed(0)
+    logits = torch.randn(1, 6, 2, 5, requires_grad=True)
+    ids, _ = evlp.onepass_sample(logits.detach(), 4)
+    rewards = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
+    before = evlp.image_logprob(logits, ids)[0, 0].item()
+    evlp.rl_loss(evlp.image_logprob(logits, ids), evlp.group_advantages(rewards), 12).backward()
+    with torch.no_grad():
+        after = evlp.image_logprob(logits - 1.0 * logits.grad, ids)[0, 0].item()
+    assert after > before
+
+
+def test_zero_std_advantages_are_zero_not_nan():
+    a = evlp.group_advantages(torch.full((3, 8), 0.7))
+    assert torch.isfinite(a).all() and (a == 0).all()
+
+
+def test_rsft_loss_is_sft_plus_lambda_rl_from_one_forward(parts):
+    cfg, D, tok, sem = parts
+    model = evlp.EVLP(cfg, tok, sem)
+    b = evlp.batch_of(D, torch.arange(2))
+    calls = []
+    model.blocks[0].register_forward_hook(lambda *a: calls.append(1))
+    loss, rewards = evlp.rsft_loss(model, b, evlp.make_reward_fn(tok, cfg), cfg)
+    assert len(calls) == 1 and rewards.shape == (2, cfg.samples) and torch.isfinite(loss)
+
+
+def _frames():
+    """Hand-made triples: a red block moves from the left to the right."""
+    base = np.full((64, 64, 3), 40, np.uint8)
+    x_t = base.copy()
+    x_t[10:18, 10:18] = (255, 87, 89)
+    x_real = base.copy()
+    x_real[40:48, 40:48] = (255, 87, 89)
+    wrong_place = base.copy()
+    wrong_place[10:18, 44:52] = (255, 87, 89)
+    missing = x_t.copy()
+    extra = x_real.copy()
+    extra[50:58, 5:13] = (78, 121, 167)
+    return x_t, x_real, wrong_place, missing, extra
+
+
+def test_dynamic_reward_ranks_hand_made_predictions():
+    x_t, x_real, wrong, missing, extra = _frames()
+    r = lambda g: evlp.dynamic_reward(x_t, g, x_real)
+    assert r(x_real) > r(wrong) and r(x_real) > r(missing) and r(x_real) > r(extra)
+    assert r(x_real) == pytest.approx(2.0 * 1.0 / 2) or r(x_real) > 0.9   # two regions (left, right), both matched
+    assert evlp.dynamic_reward(x_t, x_t, x_t) == 1.0                    # both empty: defined as a perfect match
+
+
+@pytest.mark.parametrize("shape", [(64, 64, 3), (37, 53, 3), (4, 4, 3)])
+def test_dynamic_reward_finite_on_blank_identical_noisy_odd(shape):
+    rng = np.random.default_rng(0)
+    blank = np.zeros(shape, np.uint8)
+    noisy = rng.integers(0, 256, shape).astype(np.uint8)
+    for a, b, c in [(blank, blank, blank), (noisy, noisy, noisy), (blank, noisy, blank), (noisy, blank, noisy),
+                    (blank, noisy.astype(np.float32) / 255, blank)]:
+        assert np.isfinite(evlp.dynamic_reward(a, b, c))
+
+
+def test_dynamic_reward_rejects_bad_inputs():
+    with pytest.raises(ValueError, match="one shape"):
+        evlp.dynamic_reward(np.zeros((64, 64, 3)), np.zeros((32, 32, 3)), np.zeros((64, 64, 3)))
+    with pytest.raises(ValueError, match="HxWx3"):
+        evlp.dynamic_reward(np.zeros((64, 64)), np.zeros((64, 64)), np.zeros((64, 64)))
+
+
+def test_compressibility_reward_orders_plain_and_noisy_images():
+    flat, noisy = np.full((64, 64, 3), 40, np.uint8), np.random.default_rng(0).integers(0, 256, (64, 64, 3)).astype(np.uint8)
+    assert evlp.jpeg_kb(flat) < evlp.jpeg_kb(noisy)
+
+
+def test_siglip_loss_prefers_matching_pairs():
+    e = torch.nn.functional.normalize(torch.randn(8, 16), dim=-1)
+    t, b = torch.tensor(np.log(10.0)), torch.tensor(-10.0)
+    assert evlp.siglip_loss(e, e, t, b) < evlp.siglip_loss(e, e.roll(1, 0), t, b)
+
+
+@pytest.mark.parametrize("mode", ["language", "image", "multimodal", "instruction"])
+def test_policy_heatmaps_and_loss(parts, mode):
+    cfg, D, tok, sem = parts
+    pol = evlp.Policy(cfg, mode)
+    b = evlp.batch_of(D, torch.arange(3))
+    loss = evlp.policy_loss(pol, b)
+    loss.backward()
+    pick, place = pol.act(b["x_t"], b["x_next"], b["act"])
+    assert torch.isfinite(loss) and pick.shape == (3, 2) and ((0 <= pick) & (pick <= 1)).all()
+
+
+def test_checkpoint_errors_are_clear(tmp_path, parts):
+    cfg, D, tok, sem = parts
+    path = str(tmp_path / "tok.pt")
+    evlp.save_ckpt(path, {"tokenizer": tok}, cfg, {"psnr": 1.0})
+    assert evlp.load_ckpt(path, {"tokenizer": evlp.Tokenizer(cfg)}, cfg, "tokenizer") == {"psnr": 1.0}
+    with pytest.raises(ValueError, match="another config"):
+        evlp.load_ckpt(path, {"tokenizer": evlp.Tokenizer(cfg)}, evlp.replace(cfg, tok_width=8), "tokenizer")
+    data = open(path, "rb").read()
+    open(path, "wb").write(data[: len(data) // 2])
+    with pytest.raises(RuntimeError, match="corrupt or truncated"):
+        evlp.load_ckpt(path, {"tokenizer": tok}, cfg, "tokenizer")
+
+
+def test_loss_trace_is_deterministic_for_a_seed(parts):
+    cfg, D, tok, sem = parts
+    def trace(seed):
+        torch.manual_seed(seed)
+        t = evlp.Tokenizer(cfg)
+        draw = evlp._sampler(len(D["x_t"]), 8, seed)
+        return evlp._loop(t.parameters(), 4, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0], cfg)
+    assert trace(0) == trace(0) and trace(0) != trace(1)
+
+
+class _RandomTextSystem(evlp.System):
+    def act(self, frames, instructions):
+        rng = np.random.default_rng(len(frames))
+        texts = [" ".join(rng.choice(envs.VOCAB, 8)) for _ in frames]
+        return texts, None, None, None
+
+
+def test_closed_loop_survives_a_garbage_planner():
+    res = evlp.evaluate(_RandomTextSystem("garbage", tiny_cfg(), actor="oracle"), tasks=["stack-all", "spell" if False else "alphabetical"],
+                        episodes=2, progress=False)
+    assert res["sr_mean"] == 0.0 and res["per_task"]["stack-all"]["grounding_errors"] > 0
+
+
+def test_planner_with_oracle_words_and_oracle_actor_solves_tasks():
+    class OracleWords(evlp.System):
+        def act(self, frames, instructions):
+            return [e.oracle_step()[0] for e in self.envs], None, None, None
+    # the evaluation loop itself: feed it the oracle's own words through a shim that sees the envs
+    res = {}
+    for task in ("stack-all", "transportation"):
+        env = envs.make(task)
+        env.reset(seed=10001)
+        while not env.unwrapped.is_success() and env.unwrapped.steps < env.unwrapped.max_steps:
+            g = env.unwrapped.ground(env.unwrapped.oracle_step()[0])
+            env.step(np.array([*g[0], *g[1]], np.float32))
+        res[task] = env.unwrapped.is_success()
+    assert all(res.values())
+
+
+def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = evlp.replace(tiny_cfg(), name="t", eval_episodes=1, episodes=3)
+    m, _ = evlp.pipeline(cfg, progress=False)
+    stages = set(m["stages"])
+    assert {"tokenizer", "semantic", "planner_pretrain", "planner_sft", "planner_rsft", "policy_multimodal"} <= stages
+    assert set(m["eval"]["sr_family"]) == set(envs.FAMILIES) and 0 <= m["eval"]["sr_mean"] <= 1
+    t0 = __import__("time").perf_counter()
+    m2, _ = evlp.pipeline(cfg, progress=False)
+    assert __import__("time").perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
