@@ -1039,13 +1039,15 @@ def load_npz(path):
         return {k: f[k] for k in f.files}
 
 
-def split_by_episode(data, train_frac=0.9):
-    """90/10 split by episode (paper App. D): no episode is shared between the two parts."""
+def split_by_episode(data, every=10):
+    """90/10 split by episode (paper App. D): every 10th episode of every task is held out, so no episode
+    is shared between the parts and every task appears in both."""
     ep = data["episode"]
     ids = np.unique(ep)
-    cut = ids[int(round(len(ids) * train_frac))] if len(ids) > 1 else ids.max() + 1
-    tr = ep < cut
-    return {k: v[tr] for k, v in data.items()}, {k: v[~tr] for k, v in data.items()}
+    held = ids[every - 1::every] if len(ids) >= every else ids[-1:]
+    va = np.isin(ep, held)
+    return {k: v[~va] for k, v in data.items()}, {k: v[va] for k, v in data.items()}
+
 
 # ----------------------------------------------------------------------------- command line
 

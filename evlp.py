@@ -51,27 +51,28 @@ class Config:
     tok_down: int = 4               # downsampling factor f: frames become (S/f)^2 LFQ tokens
     tok_bits: int = 16              # bits per LFQ token (codebook 2^bits)
     tok_width: int = 64             # conv channels
-    tok_steps: int = 1200           # training steps
+    tok_steps: int = 1000           # training steps
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
     entropy_temp: float = 0.01      # LFQ entropy temperature
+    entropy_group: int = 6          # bits per factorized group in the entropy loss (2^6 codes per softmax)
     commit_weight: float = 0.25     # commitment loss weight
     fg_weight: float = 5.0          # extra reconstruction weight on non-background pixels (objects are small)
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
-    sem_steps: int = 400            # sigmoid-loss training steps
+    sem_steps: int = 300            # sigmoid-loss training steps
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     head_bits: int = 8              # each token id is predicted as tok_bits/head_bits factorized sub-ids
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
     n_head: int = 4                 # attention heads
-    batch: int = 32                 # planner batch size
+    batch: int = 24                 # planner batch size
     lr: float = 1e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
-    pretrain_steps: int = 500       # IDM + FDM joint pretraining steps (Sec. 2.2)
-    sft_steps: int = 500            # SFT steps (Eq. 3)
-    rsft_steps: int = 250           # RSFT steps (Eq. 5)
+    pretrain_steps: int = 350       # IDM + FDM joint pretraining steps (Sec. 2.2)
+    sft_steps: int = 350            # SFT steps (Eq. 3)
+    rsft_steps: int = 150           # RSFT steps (Eq. 5)
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
     reward: str = "dynamic"         # dynamic | compress | incompress
@@ -88,7 +89,7 @@ class Config:
     ar: bool = False                # True = EVLP-AR: autoregressive image tokens with a KV cache
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
-    policy_steps: int = 800         # policy training steps
+    policy_steps: int = 600         # policy training steps
     policy_width: int = 16          # policy conv channels
     # evaluation
     eval_episodes: int = 20         # closed-loop test episodes per task (odd seeds from 10001)
@@ -241,7 +242,7 @@ def tokenizer_loss(tok, x, cfg):
     w = w / w.mean()
     rec = (w * (recon - x).abs()).mean() + (w * (recon - x) ** 2).mean()
     commit = ((z - torch.where(z > 0, 1.0, -1.0)) ** 2).mean()
-    ent = lfq_entropy_loss(z, cfg.entropy_temp, cfg.head_bits)
+    ent = lfq_entropy_loss(z, cfg.entropy_temp, cfg.entropy_group)
     return rec + cfg.commit_weight * commit + cfg.entropy_weight * ent, rec
 
 # ----------------------------------------------------------------------------- transformer (nanoGPT-style, pre-LN)
@@ -299,7 +300,7 @@ class SemanticEncoder(nn.Module):
         f, c = cfg.tok_down, cfg.sem_dim
         self.features = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, c, 3, padding=1), nn.GELU(),
                                       nn.Conv2d(c, c, 3, padding=1), nn.GELU(), nn.Conv2d(c, c, 3, padding=1))
-        self.img_proj = nn.Linear(c, embed)
+        self.img_proj = nn.Linear(9 * c, embed)   # pooled per cell of the 3x3 grid the captions speak of
         self.word = nn.Embedding(len(VOCAB), embed)
         self.pos = nn.Parameter(torch.zeros(L_CAPTION, embed))
         self.text = nn.ModuleList([Block(embed, 4) for _ in range(2)])
@@ -308,7 +309,7 @@ class SemanticEncoder(nn.Module):
 
     def embed_image(self, x):                    # (B, 3, S, S) -> (B, E), unit norm
         h = self.features(x * 2 - 1)
-        return F.normalize(self.img_proj(F.gelu(h).mean((2, 3)) + h.amax((2, 3))), dim=-1)
+        return F.normalize(self.img_proj(F.adaptive_avg_pool2d(F.gelu(h), 3).flatten(1)), dim=-1)
 
     def embed_text(self, ids):                   # (B, L) word ids -> (B, E), unit norm
         valid = ids != VOCAB.pad
@@ -851,7 +852,7 @@ def load_ckpt(path, modules, cfg, kind):
 # ----------------------------------------------------------------------------- training stages
 
 
-def _loop(params, steps, lr, desc, step_fn, cfg, log_every=0):
+def _loop(params, steps, lr, desc, step_fn, cfg, clip=1.0):
     """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace."""
     opt = torch.optim.AdamW([p for p in params if p.requires_grad], lr=lr, weight_decay=cfg.weight_decay)
     trace = []
@@ -862,7 +863,8 @@ def _loop(params, steps, lr, desc, step_fn, cfg, log_every=0):
         loss = step_fn(step)
         opt.zero_grad(set_to_none=True)
         loss.backward()
-        torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], 1.0)
+        if clip:
+            torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], clip)
         opt.step()
         trace.append(loss.item())
         if step % 20 == 0:
@@ -1126,6 +1128,7 @@ def pipeline(cfg, progress=True):
     """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
     Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining."""
     torch.set_num_threads(cfg.threads)
+    torch.set_flush_denormal(True)   # denormals after a loss spike slow CPU kernels several-fold
     set_seed(cfg.seed)
     run = os.path.join("runs", cfg.name)
     os.makedirs(run, exist_ok=True)
@@ -1384,6 +1387,12 @@ def main(argv=None):
     t0 = time.perf_counter()
     metrics, _ = pipeline(cfg)
     print_sr_table(metrics)
+    os.makedirs("results", exist_ok=True)
+    summary = {"command": "python evlp.py" + (" --quick" if args.quick else ""), "config": asdict(cfg),
+               "seconds": metrics["seconds"], "eval": {k: v for k, v in metrics["eval"].items() if k != "per_task"},
+               "sr_per_task": {t: v["sr"] for t, v in metrics["eval"]["per_task"].items()},
+               "stages": {k: {m: v for m, v in st.items() if not isinstance(v, list)} for k, st in metrics["stages"].items()}}
+    json.dump(summary, open(f"results/pipeline_{cfg.name}.json", "w"), indent=1)
     print(f"\nwall time {time.perf_counter() - t0:.0f} s; stage seconds: "
           + ", ".join(f"{k} {v:.0f}" for k, v in metrics["seconds"].items()))
     return metrics

@@ -243,6 +243,7 @@ def test_collect_roundtrip_and_episode_split(tmp_path):
     assert all(np.array_equal(back[k], d[k]) for k in d)
     tr, te = envs.split_by_episode(d)
     assert not set(tr["episode"]) & set(te["episode"]) and len(set(te["episode"])) == 2
+    assert set(te["task"]) == set(tr["task"]) == {"match-bowls", "longest-word"}
     for k in range(len(d["step"])):  # each demo action grounds to the recorded pick
         assert d["action"][k].startswith("pick the ")
 
@@ -525,3 +526,15 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     t0 = __import__("time").perf_counter()
     m2, _ = evlp.pipeline(cfg, progress=False)
     assert __import__("time").perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
+
+
+# ============================================================================= notebooks
+@pytest.mark.parametrize("path", sorted(__import__("glob").glob("notebooks/*.ipynb")))
+def test_notebook_runs_in_quick_mode(path, monkeypatch, tmp_path):
+    import nbformat
+    from nbclient import NotebookClient
+    monkeypatch.setenv("EVLP_QUICK", "1")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(path, as_version=4)
+    NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": "notebooks"}}).execute()
+    assert any(o.get("output_type") in ("stream", "display_data") for c in nb.cells for o in c.get("outputs", []))
