@@ -724,10 +724,13 @@ class BlockWorldEnv(gym.Env):
 
     # --- the oracle
     def oracle_step(self):
-        """Next expert step `(action_text, pick_xy, place_xy)` from the current state, or None when solved."""
+        """Next expert step `(action_text, pick_xy, place_xy)` from the current state; None when solved, or
+        when no move can help (every goal is met but an object the instruction does not name was moved)."""
         if self.is_success():
             return None
         text = {"stack": self._oracle_stack, "place": self._oracle_place, "spell": self._oracle_spell}[self.goal.kind]()
+        if text is None:
+            return None
         pick, place = self.ground(text)
         return text, pick, place
 
@@ -769,7 +772,7 @@ class BlockWorldEnv(gym.Env):
             if free:
                 return action_text(self.objects[free[0]].name, top.name)
             return self._park(self._free_top(fits[0]))
-        raise RuntimeError("stack goal met but task not successful")
+        return None
 
     def _oracle_place(self):
         todo = [j for j, ts in self.goal.targets.items() if not any(self._in_target(j, t) for t in ts)]
@@ -779,7 +782,7 @@ class BlockWorldEnv(gym.Env):
         for j in todo:
             if self._free_top(j) == j:
                 return action_text(self.objects[j].name, self._choose_target(j))
-        return self._park(self._free_top(todo[0]))
+        return self._park(self._free_top(todo[0])) if todo else None
 
     def _choose_target(self, j):
         """Among j's allowed targets: an empty bowl first, else the nearest region with a free spot."""
@@ -806,7 +809,7 @@ class BlockWorldEnv(gym.Env):
                 placed = {j for s in slots for j in s}
                 j = next(j for j in self.goal.named if self.objects[j].letter == ch and j not in placed)
                 return action_text(self.objects[j].name, f"slot {k + 1}")
-        raise RuntimeError("spell goal met but task not successful")
+        return None
 
     def valid_actions(self):
         """Action texts that raise progress from this state (plus the oracle's step if only a repair helps)."""

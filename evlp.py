@@ -51,7 +51,7 @@ class Config:
     tok_down: int = 4               # downsampling factor f: frames become (S/f)^2 LFQ tokens
     tok_bits: int = 16              # bits per LFQ token (codebook 2^bits)
     tok_width: int = 64             # conv channels
-    tok_steps: int = 1000           # training steps
+    tok_steps: int = 1500           # training steps
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
     entropy_temp: float = 0.01      # LFQ entropy temperature
@@ -68,11 +68,11 @@ class Config:
     n_layer: int = 4                # transformer blocks
     n_head: int = 4                 # attention heads
     batch: int = 24                 # planner batch size
-    lr: float = 1e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
+    lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
-    pretrain_steps: int = 350       # IDM + FDM joint pretraining steps (Sec. 2.2)
-    sft_steps: int = 350            # SFT steps (Eq. 3)
-    rsft_steps: int = 150           # RSFT steps (Eq. 5)
+    pretrain_steps: int = 700       # IDM + FDM joint pretraining steps (Sec. 2.2)
+    sft_steps: int = 900            # SFT steps (Eq. 3)
+    rsft_steps: int = 200           # RSFT steps (Eq. 5)
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
     reward: str = "dynamic"         # dynamic | compress | incompress
@@ -1050,7 +1050,7 @@ class System:
         dev = self.cfg.device
         x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(dev) / 255
         instr = _encode_texts(instructions, L_INSTR).to(dev)
-        texts = subgoals = None
+        texts = subgoals = act = None
         goal_img, words = x, instr
         if self.planner is not None:
             act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image)
@@ -1084,7 +1084,8 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
                 e = es[i]
                 if texts is not None:
                     stats["valid"].append(texts[n] in e.valid_actions())
-                    stats["exact"].append(texts[n] == e.oracle_step()[0])
+                    expert = e.oracle_step()
+                    stats["exact"].append(expert is not None and texts[n] == expert[0])
                 if picks is None:
                     try:
                         g = e.ground(texts[n])

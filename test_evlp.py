@@ -538,3 +538,14 @@ def test_notebook_runs_in_quick_mode(path, monkeypatch, tmp_path):
     nb = nbformat.read(path, as_version=4)
     NotebookClient(nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": "notebooks"}}).execute()
     assert any(o.get("output_type") in ("stream", "display_data") for c in nb.cells for o in c.get("outputs", []))
+
+
+def test_oracle_gives_up_cleanly_when_a_distractor_was_moved():
+    env = envs.make("move-color-to-zone")
+    env.reset(seed=10001)
+    u = env.unwrapped
+    while (s := u.oracle_step()) is not None:
+        u.move(s[1], s[2])
+    d = next(j for j, o in enumerate(u.objects) if o.movable and j not in u.goal.named)
+    u.move((u.objects[d].x, u.objects[d].y), (0.5, 0.5))
+    assert not u.is_success() and u.oracle_step() is None and isinstance(u.valid_actions(), list)
