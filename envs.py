@@ -584,9 +584,9 @@ class BlockWorldEnv(gym.Env):
             return
         space = pymunk.Space()
         space.collision_slop, space.collision_bias = 0.01, 1e-4
-        for a, b in [((0, 0), (100, 0)), ((100, 0), (100, 100)), ((100, 100), (0, 100)), ((0, 100), (0, 0))]:
-            wall = pymunk.Segment(space.static_body, a, b, 1.0)
-            space.add(wall)
+        lo, hi = -0.5, 100.5   # walls whose inner faces are the table edges
+        for a, b in [((lo, lo), (hi, lo)), ((hi, lo), (hi, hi)), ((hi, hi), (lo, hi)), ((lo, hi), (lo, lo))]:
+            space.add(pymunk.Segment(space.static_body, a, b, 0.5))
         bodies = {}
         for j in table:
             o = self.objects[j]
@@ -594,17 +594,18 @@ class BlockWorldEnv(gym.Env):
             body.position = (o.x * 100, o.y * 100)
             space.add(body, pymunk.Poly.create_box(body, (o.side * 100, o.side * 100)))
             bodies[j] = body
-        for _ in range(60):
+        for step in range(240):
+            if step == 60 and placed in bodies:   # still jammed (e.g. against a wall): let the placed object yield too
+                bodies[placed].mass = 1.0
             space.step(1 / 60)
             for body in bodies.values():  # quasi-static pushing: no momentum carried between steps
                 body.velocity = (0, 0)
-            for j, body in bodies.items():
-                self.objects[j].x, self.objects[j].y = body.position.x / 100, body.position.y / 100
+            for j, body in bodies.items():   # a hard table edge: nothing may sink into a wall
+                o, h = self.objects[j], self.objects[j].side / 2
+                o.x, o.y = float(np.clip(body.position.x / 100, h, 1 - h)), float(np.clip(body.position.y / 100, h, 1 - h))
+                body.position = (o.x * 100, o.y * 100)
             if not _overlaps([self.objects[j] for j in table]):
                 break
-        for j in table:
-            o = self.objects[j]
-            o.x, o.y = float(np.clip(o.x, o.side / 2, 1 - o.side / 2)), float(np.clip(o.y, o.side / 2, 1 - o.side / 2))
         for o in sorted(self.objects, key=lambda o: o.level):
             if o.support is not None:
                 o.x, o.y = self.objects[o.support].x, self.objects[o.support].y
