@@ -394,7 +394,7 @@ def image_logprob(logits, ids):
 class EVLP(nn.Module):
     """Vision tower + pre-LN transformer over [image tokens | task | instruction | action | N queries].
     Text is causal; each image segment and the query block attend within themselves and to all context."""
-    T_MAX = 400
+    T_MAX = 400   # position table size (grown when N is large: two images + text + N queries)
 
     def __init__(self, cfg, tokenizer, semantic):
         super().__init__()
@@ -402,7 +402,7 @@ class EVLP(nn.Module):
         self.cfg = cfg
         self.vision = VisionTower(cfg, tokenizer, semantic)
         self.word = nn.Embedding(len(VOCAB), d)
-        self.pos = nn.Parameter(torch.randn(self.T_MAX, d) * 0.02)
+        self.pos = nn.Parameter(torch.randn(max(self.T_MAX, 3 * cfg.n_pos + L_INSTR + L_ACT + 2), d) * 0.02)
         self.grid_pos = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)   # shared by image tokens and queries
         self.queries = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)    # the learnable image query tokens
         self.blocks = nn.ModuleList([Block(d, cfg.n_head) for _ in range(cfg.n_layer)])
