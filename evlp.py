@@ -679,9 +679,11 @@ def jpeg_kb(img, quality=95):
 
 
 def psnr(a, b):
-    """PSNR in dB of uint8 images (..., H, W, 3); identical images give 100."""
-    mse = ((a.astype(np.float64) - b.astype(np.float64)) ** 2).reshape(len(a), -1).mean(1) if a.ndim == 4 else \
-        np.array([((a.astype(np.float64) - b.astype(np.float64)) ** 2).mean()])
+    """PSNR in dB of uint8 images (H, W, 3) or (B, H, W, 3), per image; identical images give 100."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if a.ndim == 3:
+        a, b = a[None], b[None]
+    mse = ((a - b) ** 2).reshape(len(a), -1).mean(1)
     return np.where(mse == 0, 100.0, 10 * np.log10(255.0 ** 2 / np.maximum(mse, 1e-12)))
 
 
@@ -1121,10 +1123,6 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
 # ----------------------------------------------------------------------------- the pipeline
 
 
-def _stage_done(path):
-    return os.path.exists(path)
-
-
 def pipeline(cfg, progress=True):
     """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
     Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining."""
@@ -1147,7 +1145,7 @@ def pipeline(cfg, progress=True):
     def stage(name, kind, modules, train):
         """Load runs/<name>/<stage>.pt if it exists, else train and save it."""
         path = os.path.join(run, f"{name}.pt")
-        if _stage_done(path):
+        if os.path.exists(path):
             metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
             return
         m = timed(name, train)
@@ -1162,9 +1160,7 @@ def pipeline(cfg, progress=True):
         demos = timed("collect", lambda: envs.collect(list(envs.TASKS), cfg.episodes, seed=0, image_size=cfg.image_size,
                                                       progress=progress))
         envs.save_npz(demo_path, demos)
-    D_all = to_tensors(envs.load_npz(demo_path))
-    tr, va = envs.split_by_episode({k: v for k, v in D_all.items()})
-    D, V = tr, va
+    D, V = envs.split_by_episode(to_tensors(envs.load_npz(demo_path)))
 
     tok = Tokenizer(cfg).to(cfg.device)
     stage("tokenizer", "tokenizer", {"tokenizer": tok}, lambda: _train_into(tok, train_tokenizer(cfg, D, V)))

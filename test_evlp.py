@@ -260,9 +260,6 @@ import torch  # noqa: E402
 
 import evlp  # noqa: E402
 
-TINY = replace_cfg = None
-
-
 def tiny_cfg(**kw):
     base = evlp.replace(evlp.quick(evlp.Config()), d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8,
                         policy_width=8, batch=4, samples=8)
@@ -421,7 +418,7 @@ def test_dynamic_reward_ranks_hand_made_predictions():
     x_t, x_real, wrong, missing, extra = _frames()
     r = lambda g: evlp.dynamic_reward(x_t, g, x_real)
     assert r(x_real) > r(wrong) and r(x_real) > r(missing) and r(x_real) > r(extra)
-    assert r(x_real) == pytest.approx(2.0 * 1.0 / 2) or r(x_real) > 0.9   # two regions (left, right), both matched
+    assert r(x_real) == pytest.approx(1.0)   # two regions (vacated, filled), both matched with IoU 1 and MSE 0
     assert evlp.dynamic_reward(x_t, x_t, x_t) == 1.0                    # both empty: defined as a perfect match
 
 
@@ -495,25 +492,20 @@ class _RandomTextSystem(evlp.System):
 
 
 def test_closed_loop_survives_a_garbage_planner():
-    res = evlp.evaluate(_RandomTextSystem("garbage", tiny_cfg(), actor="oracle"), tasks=["stack-all", "spell" if False else "alphabetical"],
+    res = evlp.evaluate(_RandomTextSystem("garbage", tiny_cfg(), actor="oracle"), tasks=["stack-all", "alphabetical"],
                         episodes=2, progress=False)
     assert res["sr_mean"] == 0.0 and res["per_task"]["stack-all"]["grounding_errors"] > 0
 
 
-def test_planner_with_oracle_words_and_oracle_actor_solves_tasks():
-    class OracleWords(evlp.System):
-        def act(self, frames, instructions):
-            return [e.oracle_step()[0] for e in self.envs], None, None, None
-    # the evaluation loop itself: feed it the oracle's own words through a shim that sees the envs
-    res = {}
+def test_oracle_words_executed_by_ground_solve_tasks():
+    """Planner + oracle actor path: the oracle's own words, grounded by env.ground, solve the task."""
     for task in ("stack-all", "transportation"):
         env = envs.make(task)
         env.reset(seed=10001)
         while not env.unwrapped.is_success() and env.unwrapped.steps < env.unwrapped.max_steps:
             g = env.unwrapped.ground(env.unwrapped.oracle_step()[0])
             env.step(np.array([*g[0], *g[1]], np.float32))
-        res[task] = env.unwrapped.is_success()
-    assert all(res.values())
+        assert env.unwrapped.is_success(), task
 
 
 def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
