@@ -51,7 +51,8 @@ class Config:
     tok_down: int = 4               # downsampling factor f: frames become (S/f)^2 LFQ tokens
     tok_bits: int = 16              # bits per LFQ token (codebook 2^bits)
     tok_width: int = 64             # conv channels
-    tok_steps: int = 1500           # training steps
+    tok_enc_kernel: int = 1         # encoder conv kernel: 1 = each token sees only its own f x f patch (stable codes)
+    tok_steps: int = 2000           # training steps
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
     entropy_temp: float = 0.01      # LFQ entropy temperature
@@ -195,9 +196,9 @@ def lfq_entropy_loss(z, temp=0.01, group=6):
 
 
 class ResBlock(nn.Module):
-    def __init__(self, c):
+    def __init__(self, c, k=3):
         super().__init__()
-        self.conv1, self.conv2 = nn.Conv2d(c, c, 3, padding=1), nn.Conv2d(c, c, 3, padding=1)
+        self.conv1, self.conv2 = nn.Conv2d(c, c, k, padding=k // 2), nn.Conv2d(c, c, k, padding=k // 2)
 
     def forward(self, x):
         return x + self.conv2(F.gelu(self.conv1(F.gelu(x))))
@@ -211,7 +212,8 @@ class Tokenizer(nn.Module):
         super().__init__()
         f, w = cfg.tok_down, cfg.tok_width
         self.bits = cfg.tok_bits
-        self.trunk = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, w, 3, padding=1), ResBlock(w), ResBlock(w))
+        k = cfg.tok_enc_kernel
+        self.trunk = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, w, k, padding=k // 2), ResBlock(w, k), ResBlock(w, k))
         self.to_bits = nn.Conv2d(w, cfg.tok_bits, 1)
         self.decoder = nn.Sequential(nn.Conv2d(cfg.tok_bits, w, 1), ResBlock(w), ResBlock(w), nn.GELU(),
                                      nn.Conv2d(w, 3 * f * f, 1), nn.PixelShuffle(f))
@@ -817,9 +819,9 @@ def _family_of(tasks):
 
 
 ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
-    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "head_bits"),
+    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "head_bits"),
     "semantic": ("image_size", "tok_down", "sem_dim"),
-    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "sem_dim", "group", "head_bits", "d_model",
+    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "head_bits", "d_model",
                 "n_layer", "n_head", "use_semantic", "use_spatial", "ar"),
     "policy": ("image_size", "policy_width"),
 }
