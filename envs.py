@@ -18,8 +18,7 @@ import io
 import re
 import time
 import zipfile
-from dataclasses import dataclass, field, replace
-from itertools import permutations
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import cv2

@@ -23,7 +23,7 @@ import json
 import math
 import os
 import time
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, fields, replace
 
 import cv2
 import numpy as np
@@ -1281,7 +1281,6 @@ def bench(quick_mode=False, out_path="results/bench.json"):
         t = sampling_times(c, tok, sem, (1,))
         res["scaling_n"][c.n_pos] = {"onepass_s": t["onepass_1_s"], "ar_s": t["ar_1_s"]}
     # the reward and the world
-    rng = np.random.default_rng(0)
     d = envs.collect(["move-all-to-area"], 4, seed=0)
     trip = [(d["x_t"][i], d["x_next"][(i + 1) % len(d["x_t"])], d["x_next"][i]) for i in range(len(d["x_t"]))]
     n = 200
