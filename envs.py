@@ -173,6 +173,12 @@ class Obj:
                 "bowl": f"{self.color} bowl", "zone": f"{self.color} zone"}[self.kind]
 
     @property
+    def order(self):
+        """The oracle's tie-break, read off the image: big before small, then palette order, then A-Z
+        (so the expert's choice is a function of what a planner sees, not of hidden object indices)."""
+        return self.size != "big", list(COLORS).index(self.color), self.letter
+
+    @property
     def movable(self):
         return self.kind in ("block", "letter")
 
@@ -677,8 +683,14 @@ class BlockWorldEnv(gym.Env):
             k += 1
         return k
 
+    def _first(self, idx):
+        """The object among idx that comes first in the visible order (Obj.order)."""
+        return min(idx, key=lambda j: self.objects[j].order)
+
     def _main_tower(self, group):
-        return max(((self._prefix(t, group), -t[0], t) for t in self._towers()), default=(0, 0, []))
+        """(prefix length, -, tower) of the tower that best starts the goal; ties: visible order of the base."""
+        t = min(self._towers(), key=lambda t: (-self._prefix(t, group), self.objects[t[0]].order), default=[])
+        return (self._prefix(t, group) if t else 0), None, t
 
     def _slot_of(self, j):
         o = self.objects[j]
@@ -759,7 +771,7 @@ class BlockWorldEnv(gym.Env):
             if len(main) > k and k > 0:                      # something wrong sits on the tower: clear it
                 return self._park(main[-1])
             if k == 0:                                       # no tower started yet
-                j = self._free_top(min(group))
+                j = self._free_top(self._first(group))
                 if j not in group:
                     return self._park(j)
                 return action_text(self.objects[j].name, "left area") if g.left else self._park(j)
@@ -770,33 +782,36 @@ class BlockWorldEnv(gym.Env):
                 return self._park(main[-1])
             free = [j for j in fits if self._free_top(j) == j]
             if free:
-                return action_text(self.objects[free[0]].name, top.name)
-            return self._park(self._free_top(fits[0]))
+                return action_text(self.objects[self._first(free)].name, top.name)
+            return self._park(self._free_top(self._first(fits)))
         return None
 
     def _oracle_place(self):
         todo = [j for j, ts in self.goal.targets.items() if not any(self._in_target(j, t) for t in ts)]
         # objects sitting where another object belongs (a wrong bowl, zone or region) move first
         taken = {t for ts in self.goal.targets.values() for t in ts}
-        todo.sort(key=lambda j: not any(self._in_target(j, t) for t in taken))
+        todo.sort(key=lambda j: (not any(self._in_target(j, t) for t in taken), self.objects[j].order))
         for j in todo:
             if self._free_top(j) == j:
                 return action_text(self.objects[j].name, self._choose_target(j))
         return self._park(self._free_top(todo[0])) if todo else None
 
     def _choose_target(self, j):
-        """Among j's allowed targets: an empty bowl first, else the nearest region with a free spot."""
+        """Among j's allowed targets, the nearest empty bowl, else the nearest region with a free spot."""
         ts = self.goal.targets[j]
         o = self.objects[j]
-        if ts[0].endswith("bowl"):
-            empty = [t for t in ts if not any(self._bowl_of(k) == self._find(t) for k in range(len(self.objects))
-                                              if self.objects[k].movable)]
-            return (empty or ts)[0]
         def dist(t):
+            if t.endswith("bowl"):
+                b = self.objects[self._find(t)]
+                return (o.x - b.x) ** 2 + (o.y - b.y) ** 2
             x0, y0, x1, y1 = self._rect(t)
             return (o.x - (x0 + x1) / 2) ** 2 + (o.y - (y0 + y1) / 2) ** 2
-        with_room = [t for t in ts if self._free_spot(j, self._rect(t)) is not None]
-        return min(with_room or ts, key=dist)
+        if ts[0].endswith("bowl"):
+            free = [t for t in ts if not any(self._bowl_of(k) == self._find(t) for k in range(len(self.objects))
+                                             if self.objects[k].movable)]
+        else:
+            free = [t for t in ts if self._free_spot(j, self._rect(t)) is not None]
+        return min(free or ts, key=dist)
 
     def _oracle_spell(self):
         word, slots = self.goal.word, self._slot_contents()
@@ -807,7 +822,7 @@ class BlockWorldEnv(gym.Env):
         for k, ch in enumerate(word):
             if not slots[k]:
                 placed = {j for s in slots for j in s}
-                j = next(j for j in self.goal.named if self.objects[j].letter == ch and j not in placed)
+                j = self._first([j for j in self.goal.named if self.objects[j].letter == ch and j not in placed])
                 return action_text(self.objects[j].name, f"slot {k + 1}")
         return None
 
@@ -826,13 +841,14 @@ class BlockWorldEnv(gym.Env):
                 if not slots[k]:
                     acts |= {action_text(self.objects[j].name, f"slot {k + 1}") for j in g.named
                              if self.objects[j].letter == ch and j not in placed}
-        else:
+        else:   # onto any tower that is a clean, longest start of the goal tower
             for group in g.towers:
-                k, _, main = self._main_tower(group)
-                if k > 0 and len(main) == k:
-                    top = self.objects[main[-1]]
-                    acts |= {action_text(self.objects[j].name, top.name) for j in group if j not in main
-                             and self._free_top(j) == j and (not g.alternate or self.objects[j].color != top.color)}
+                k = self._main_tower(group)[0]
+                for t in self._towers():
+                    if k > 0 and self._prefix(t, group) == k == len(t):
+                        top = self.objects[t[-1]]
+                        acts |= {action_text(self.objects[j].name, top.name) for j in group if j not in t and
+                                 self._free_top(j) == j and (not g.alternate or self.objects[j].color != top.color)}
         step = self.oracle_step()
         if step is not None:
             acts.add(step[0])

@@ -19,9 +19,11 @@ Run `python evlp.py --help`.
 """
 import argparse
 import copy
+import hashlib
 import json
 import math
 import os
+import shutil
 import time
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -45,7 +47,7 @@ class Config:
     seed: int = 0                   # torch / numpy seed (data seeds follow envs.collect's even/odd rule)
     device: str = "cpu"             # cpu | cuda | mps
     threads: int = 2                # torch CPU threads
-    episodes: int = 40              # training demos per task (even seeds from 0)
+    episodes: int = 200             # training demos per task (even seeds from 0)
     image_size: int = 64            # rendered frame side in pixels
     # LFQ tokenizer (Sec. 2.1)
     tok_down: int = 4               # downsampling factor f: frames become (S/f)^2 LFQ tokens
@@ -71,9 +73,9 @@ class Config:
     batch: int = 24                 # planner batch size
     lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
-    pretrain_steps: int = 700       # IDM + FDM joint pretraining steps (Sec. 2.2)
-    sft_steps: int = 900            # SFT steps (Eq. 3)
-    rsft_steps: int = 200           # RSFT steps (Eq. 5)
+    pretrain_steps: int = 400       # IDM + FDM joint pretraining steps (Sec. 2.2)
+    sft_steps: int = 2000           # SFT steps (Eq. 3)
+    rsft_steps: int = 200           # RSFT steps (Eq. 5); SFT-only variants train as long with SFT
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
     reward: str = "dynamic"         # dynamic | compress | incompress
@@ -93,7 +95,7 @@ class Config:
     policy_steps: int = 600         # policy training steps
     policy_width: int = 16          # policy conv channels
     # evaluation
-    eval_episodes: int = 20         # closed-loop test episodes per task (odd seeds from 10001)
+    eval_episodes: int = 50         # closed-loop test episodes per task (odd seeds from 10001)
 
     @property
     def grid(self):                 # tokenizer token grid side
@@ -853,22 +855,89 @@ def load_ckpt(path, modules, cfg, kind):
             raise ValueError(f"checkpoint {path} does not match the {k} model: {e}") from None
     return ck["metrics"]
 
+# ----------------------------------------------------------------------------- scale-out (torchrun + DDP)
+
+
+def dist_rank():
+    return torch.distributed.get_rank() if torch.distributed.is_initialized() else 0
+
+
+def dist_world():
+    return torch.distributed.get_world_size() if torch.distributed.is_initialized() else 1
+
+
+def init_distributed(cfg):
+    """Under `torchrun --nproc_per_node=N` join the process group (gloo on CPU, nccl on CUDA), give each
+    rank its GPU and its share of the CPU threads. A plain `python evlp.py` changes nothing."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1 or torch.distributed.is_initialized():
+        return cfg
+    cuda = cfg.device.startswith("cuda")
+    torch.distributed.init_process_group("nccl" if cuda else "gloo")
+    if cuda:
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        cfg = replace(cfg, device=f"cuda:{local}")
+    return replace(cfg, threads=max(1, cfg.threads // world))
+
+
+def _barrier():
+    if dist_world() > 1:
+        torch.distributed.barrier()
+
+
+def weights_digest(modules):
+    """sha1 over every tensor of the modules' state dicts: equal digests = bit-identical weights."""
+    h = hashlib.sha1()
+    for m in modules.values():
+        for k, v in m.state_dict().items():
+            h.update(k.encode())
+            h.update(v.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def _rank_digests(modules):
+    """The weights digest of every rank (all_gather), for the in-sync check after each DDP stage."""
+    d = weights_digest(modules)
+    if dist_world() == 1:
+        return [d]
+    out = [None] * dist_world()
+    torch.distributed.all_gather_object(out, d)
+    return out
+
 # ----------------------------------------------------------------------------- training stages
 
 
-def _loop(params, steps, lr, desc, step_fn, cfg, clip=1.0):
-    """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace."""
-    opt = torch.optim.AdamW([p for p in params if p.requires_grad], lr=lr, weight_decay=cfg.weight_decay)
+class _StepModule(nn.Module):
+    """One training step as a module, so DDP sees exactly one forward per step however often the stage's
+    loss calls its models (IDM + FDM, K reward samples)."""
+
+    def __init__(self, module, step_fn):
+        super().__init__()
+        self.module, self.step_fn = module, step_fn
+
+    def forward(self, step):
+        return self.step_fn(step)
+
+
+def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0):
+    """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace. Under torchrun the step runs in
+    DistributedDataParallel (weights broadcast from rank 0, gradients averaged over ranks)."""
+    params = [p for p in module.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=cfg.weight_decay)
+    net = _StepModule(module, step_fn)
+    if dist_world() > 1:
+        net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
     trace = []
-    bar = tqdm(range(steps), desc=desc, leave=False, mininterval=1.0)
+    bar = tqdm(range(steps), desc=desc, leave=False, mininterval=1.0, disable=dist_rank() > 0)
     for step in bar:
         for g in opt.param_groups:
             g["lr"] = cosine_lr(step, steps, lr)
-        loss = step_fn(step)
+        loss = net(step)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if clip:
-            torch.nn.utils.clip_grad_norm_([p for g in opt.param_groups for p in g["params"]], clip)
+            torch.nn.utils.clip_grad_norm_(params, clip)
         opt.step()
         trace.append(loss.item())
         if step % 20 == 0:
@@ -877,15 +946,16 @@ def _loop(params, steps, lr, desc, step_fn, cfg, clip=1.0):
 
 
 def _sampler(n, batch, seed):
-    g = torch.Generator().manual_seed(seed)
-    return lambda: torch.randint(0, n, (batch,), generator=g)
+    """Random batch indices; under DDP each rank draws its own batch/world share (the global batch stays)."""
+    g = torch.Generator().manual_seed(seed + 1000 * dist_rank())
+    return lambda: torch.randint(0, n, (max(1, batch // dist_world()),), generator=g)
 
 
 def train_tokenizer(cfg, D, V):
     tok = Tokenizer(cfg).to(cfg.device)
     frames = torch.cat([D["x_t"], D["x_next"]])
     draw = _sampler(len(frames), 64, cfg.seed)
-    _loop(tok.parameters(), cfg.tok_steps, cfg.tok_lr, "tokenizer",
+    _loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer",
           lambda s: tokenizer_loss(tok, frames[draw()].to(cfg.device), cfg)[0], cfg)
     return tok, tokenizer_metrics(tok, V, cfg)
 
@@ -917,7 +987,7 @@ def train_semantic(cfg, D, V):
         i = draw()
         return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(D["caption"][i].to(cfg.device)),
                            sem.t, sem.b)
-    _loop(sem.parameters(), cfg.sem_steps, 2e-3, "semantic", step, cfg)
+    _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg)
     return sem, semantic_metrics(sem, V, cfg)
 
 
@@ -943,12 +1013,16 @@ def add_image_targets(D, tok, cfg):
     return D
 
 
-def train_planner(cfg, model, D, stage, steps, reward_fn=None):
-    """One planner stage: 'pretrain' (IDM + FDM, Sec. 2.2), 'sft' (Eq. 3) or 'rsft' (Eq. 5)."""
-    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4}[stage])
-    rewards = []
+def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
+    """One planner stage: 'pretrain' (IDM + FDM, Sec. 2.2), 'sft' (Eq. 3), 'rsft' (Eq. 5) or 'sft_more'
+    (SFT for the RSFT stage's steps: the no-RL control). `probe()` (a held-out score) is logged 9 times."""
+    seed = cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4, "sft_more": 4}[stage]
+    draw = _sampler(len(D["x_t"]), cfg.batch, seed)
+    rewards, curve, every = [], [], max(1, steps // 8)
 
     def step(s):
+        if probe is not None and s % every == 0:
+            curve.append((s, probe()))
         b = batch_of(D, draw(), cfg.device)
         if stage == "pretrain":
             loss = 0.0
@@ -957,13 +1031,33 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None):
             if cfg.fdm and cfg.generate:
                 loss = loss + fdm_loss(model, b)
             return loss
-        if stage == "sft":
+        if stage in ("sft", "sft_more"):
             return sft_loss(model, b)[0]
         loss, r = rsft_loss(model, b, reward_fn, cfg)
         rewards.append(float(r.mean()))
         return loss
-    trace = _loop(model.parameters(), steps, cfg.lr, stage, step, cfg)
-    return {"loss": trace, "train_reward": rewards}
+    trace = _loop(model, steps, cfg.lr, stage, step, cfg)
+    if probe is not None:
+        curve.append((steps, probe()))
+    return {"loss": trace, "train_reward": rewards, "heldout_curve": curve}
+
+
+@torch.no_grad()
+def heldout_reward(model, tok, V, cfg, n=64):
+    """Greedy subgoals for the first n held-out transitions: mean dynamic reward (Fig. 6's y-axis) and
+    JPEG size in kB (App. B.1)."""
+    was = model.training
+    model.eval()
+    b = batch_of(V, torch.arange(min(n, len(V["x_t"]))), cfg.device)
+    _, ids = model.plan(b["x_t"], b["instr"], text=cfg.plan_text, image=True)
+    gen, x_t, x_n = (_to_u8(t) for t in (tok.decode(targets_to_ids(ids[:, 0], cfg)), b["x_t"], b["x_next"]))
+    model.train(was)
+    return {"dynamic": float(np.mean([dynamic_reward(a, g, c) for a, g, c in zip(x_t, gen, x_n)])),
+            "jpeg_kb": float(np.mean([jpeg_kb(g) for g in gen]))}
+
+
+def _to_u8(t):                                   # (B, 3, S, S) in [0, 1] -> (B, S, S, 3) uint8
+    return (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
 
 
 def make_reward_fn(tok, cfg):
@@ -1022,7 +1116,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
 def train_policy(cfg, mode, D, V):
     pol = Policy(cfg, mode).to(cfg.device)
     draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5)
-    trace = _loop(pol.parameters(), cfg.policy_steps, 2e-3, f"policy-{mode}",
+    trace = _loop(pol, cfg.policy_steps, 2e-3, f"policy-{mode}",
                   lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device)), cfg)
     return pol, {"loss": trace[-20:], **policy_metrics(pol, V, cfg)}
 
@@ -1127,7 +1221,11 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
 
 def pipeline(cfg, progress=True):
     """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
-    Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining."""
+    Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining.
+    Under torchrun every rank trains (DDP) and rank 0 alone writes files and runs the evaluation."""
+    cfg = init_distributed(cfg)
+    rank = dist_rank()
+    progress = progress and rank == 0
     torch.set_num_threads(cfg.threads)
     torch.set_flush_denormal(True)   # denormals after a loss spike slow CPU kernels several-fold
     set_seed(cfg.seed)
@@ -1151,17 +1249,22 @@ def pipeline(cfg, progress=True):
             metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
             return
         m = timed(name, train)
-        save_ckpt(path, modules, cfg, m)
         metrics["stages"][name] = m
-        json.dump(metrics, open(mpath, "w"), indent=1)
+        if dist_world() > 1:   # every rank must hold the same weights after a DDP stage
+            metrics.setdefault("ddp", {"world_size": dist_world(), "digests": {}})["digests"][name] = _rank_digests(modules)
+        if rank == 0:
+            save_ckpt(path, modules, cfg, m)
+            json.dump(metrics, open(mpath, "w"), indent=1)
+        _barrier()
         if progress:
             print(f"[{name}] {time.strftime('%H:%M:%S')} {_short(m)}")
 
     demo_path = os.path.join(run, "demos.npz")
-    if not os.path.exists(demo_path):
+    if rank == 0 and not os.path.exists(demo_path):
         demos = timed("collect", lambda: envs.collect(list(envs.TASKS), cfg.episodes, seed=0, image_size=cfg.image_size,
                                                       progress=progress))
         envs.save_npz(demo_path, demos)
+    _barrier()
     D, V = envs.split_by_episode(to_tensors(envs.load_npz(demo_path)))
 
     tok = Tokenizer(cfg).to(cfg.device)
@@ -1174,12 +1277,15 @@ def pipeline(cfg, progress=True):
 
     model = EVLP(cfg, tok, sem).to(cfg.device)
     reward_fn = make_reward_fn(tok, cfg)
-    for name, steps, on in (("pretrain", cfg.pretrain_steps, cfg.idm or cfg.fdm),
-                            ("sft", cfg.sft_steps, cfg.sft),
-                            ("rsft", cfg.rsft_steps, cfg.rl and cfg.generate and not cfg.ar)):
+    planner = cfg.policy != "instruction"   # the end-to-end baseline has no planner to train
+    rsft = cfg.rl and cfg.generate and not cfg.ar   # else the last stage is more SFT: equal step budgets
+    for name, steps, on in (("pretrain", cfg.pretrain_steps, planner and (cfg.idm or cfg.fdm)),
+                            ("sft", cfg.sft_steps, planner and cfg.sft),
+                            ("rsft" if rsft else "sft_more", cfg.rsft_steps, planner and (cfg.sft or rsft))):
+        probe = (lambda: heldout_reward(model, tok, V, cfg)) if name in ("rsft", "sft_more") and cfg.generate else None
         if on and steps > 0:
             stage(f"planner_{name}", "planner", {"planner": model},
-                  lambda: {**train_planner(cfg, model, D, name, steps, reward_fn), **planner_metrics(model, tok, V, cfg)})
+                  lambda: {**train_planner(cfg, model, D, name, steps, reward_fn, probe), **planner_metrics(model, tok, V, cfg)})
     model.eval()
 
     mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
@@ -1189,6 +1295,8 @@ def pipeline(cfg, progress=True):
 
     system = System(cfg.name, cfg, tok, model if mode != "instruction" else None, pol,
                     text=cfg.plan_text, image=cfg.generate)
+    if rank > 0:
+        return metrics, (tok, sem, model, pol)
     if "eval" not in metrics or metrics["eval"].get("episodes") != cfg.eval_episodes:
         metrics["eval"] = timed("eval", lambda: {**evaluate(system, episodes=cfg.eval_episodes, progress=progress),
                                                  "episodes": cfg.eval_episodes})
@@ -1344,6 +1452,146 @@ def _plot_bench(res, path):
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
+# ----------------------------------------------------------------------------- table 1 (systems x seeds)
+
+TABLE1 = {  # system -> Config overrides; all get the same demos, tokenizer, semantic encoder and step budgets
+    "end_to_end": dict(policy="instruction"),                 # CLIPort-like: instruction -> pick/place
+    "language_planner": dict(generate=False, policy="language"),   # EVLP w/o Gen (EmbodiedGPT-like)
+    "visual_planner": dict(plan_text=False, policy="image"),  # subgoal images only (SuSIE-like)
+    "evlp_ar": dict(ar=True),                                 # autoregressive image tokens (SFT, no RL)
+    "evlp_sft": dict(rl=False),
+    "evlp_rsft": dict(),
+}
+SHARED = {  # checkpoints one system may take from another trained with identical settings for that stage
+    "demos.npz": "evlp_rsft", "tokenizer.pt": "evlp_rsft", "semantic.pt": "evlp_rsft",
+}
+SHARED_BY = {"evlp_sft": ("planner_pretrain.pt", "planner_sft.pt", "policy_multimodal.pt"),
+             "evlp_ar": ("policy_multimodal.pt",), "visual_planner": ("planner_pretrain.pt",)}
+
+
+def table1(base, seeds=(0, 1, 2), systems=tuple(TABLE1), out_path="results/table1.json"):
+    """python evlp.py table1: closed-loop SR of every table-1 system x seed on the same held-out test seeds,
+    with the learned policy and, for systems that write actions, with the oracle actor. Each system x seed
+    result is saved as it finishes; a rerun skips finished ones, so the table can be filled over several runs."""
+    res = json.load(open(out_path)) if os.path.exists(out_path) else {}
+    res.update({"command": "python evlp.py table1", "eval_episodes": base.eval_episodes,
+                "seeds": sorted(set(res.get("seeds", [])) | set(seeds))})
+    runs = res.setdefault("runs", {})
+    for seed in seeds:
+        for system in sorted(systems, key=lambda s: s != "evlp_rsft"):   # evlp_rsft first: the others share its stages
+            key = f"{system}/seed{seed}"
+            if key in runs:
+                continue
+            cfg = replace(base, seed=seed, name=f"table1_s{seed}_{system}", **TABLE1[system])
+            if system != "evlp_rsft":
+                _share(f"table1_s{seed}_evlp_rsft", cfg.name, [*SHARED, *SHARED_BY.get(system, ())])
+            m, (tok, _, planner, _) = pipeline(cfg)
+            row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
+            if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
+                ev = evaluate(System(system, cfg, tok, planner, "oracle", text=True, image=False),
+                              episodes=cfg.eval_episodes)
+                row["oracle_actor"] = {"sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"]}
+            row["seconds"] = m["seconds"]["total"]
+            runs[key] = row
+            _write_table1(res, out_path)
+    return _write_table1(res, out_path)
+
+
+def _share(src, dst, files):
+    """Start run `dst` from run `src`'s files for stages trained identically (the pipeline then skips them)."""
+    os.makedirs(os.path.join("runs", dst), exist_ok=True)
+    for f in files:
+        a, b = os.path.join("runs", src, f), os.path.join("runs", dst, f)
+        if os.path.exists(a) and not os.path.exists(b):
+            shutil.copy(a, b)
+
+
+def compressibility(base, out_path="results/compressibility.json"):
+    """App. B.1 (DDPO's sanity check of the RL term): RSFT with the JPEG (in)compressibility reward instead of
+    the dynamic reward, from the same SFT checkpoint as run `base.name`; held-out JPEG size of greedy subgoals
+    along the way. The dynamic-reward run is the control."""
+    res = {"command": "python evlp.py compressibility", "runs": {}}
+    for reward in ("dynamic", "compress", "incompress"):
+        cfg = base if reward == "dynamic" else replace(base, name=f"{base.name}_{reward}", reward=reward)
+        if reward != "dynamic":
+            _share(base.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt",
+                                         "planner_sft.pt", f"policy_{base.policy}.pt"])
+        m, _ = pipeline(cfg)
+        st = m["stages"]["planner_rsft"]
+        res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
+                               "sr_mean": m["eval"]["sr_mean"], "subgoal_reward": st.get("subgoal_reward")}
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    for r, v in res["runs"].items():
+        c = v["heldout_curve"]
+        print(f"{r:11s} held-out JPEG kB {c[0][1]['jpeg_kb']:.2f} -> {c[-1][1]['jpeg_kb']:.2f}, "
+              f"dynamic reward {c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}, SR {v['sr_mean']:.3f}")
+    return res
+
+
+def _write_table1(res, out_path):
+    """Aggregate the finished runs into {system: {family: {mean, std}}} over the seeds each has."""
+    res["systems"], res["oracle_actor"] = {}, {}
+    for system in TABLE1:
+        rows = [r for k, r in res["runs"].items() if k.split("/")[0] == system]
+        if not rows:
+            continue
+        for out, get in ((res["systems"], lambda r: r), (res["oracle_actor"], lambda r: r.get("oracle_actor"))):
+            rs = [get(r) for r in rows if get(r)]
+            if rs:
+                out[system] = {f: {"mean": float(np.mean([r["sr_family"][f] for r in rs])),
+                                   "std": float(np.std([r["sr_family"][f] for r in rs])), "n_seeds": len(rs)}
+                               for f in envs.FAMILIES}
+                sr = [r["sr_mean"] for r in rs]
+                out[system]["mean"] = {"mean": float(np.mean(sr)), "std": float(np.std(sr)), "n_seeds": len(rs)}
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    print_table1(res)
+    return res
+
+
+def print_table1(res):
+    for title, rows in (("closed-loop SR, learned policy", res["systems"]), ("planner + oracle actor SR", res["oracle_actor"])):
+        if not rows:
+            continue
+        print(f"\n{title} ({res['eval_episodes']} test episodes per task; mean +- std over seeds)")
+        print(f"{'system':18s}" + "".join(f"{f:>14s}" for f in [*envs.FAMILIES, "mean"]))
+        for system, fam in rows.items():
+            print(f"{system:18s}" + "".join(f"{fam[f]['mean']:8.3f}+-{fam[f]['std']:.2f}" for f in [*envs.FAMILIES, "mean"])
+                  + f"  ({fam['mean']['n_seeds']} seeds)")
+
+
+def _rss_mb():
+    """Current resident memory of this process (Linux /proc; the peak elsewhere)."""
+    try:
+        return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except OSError:
+        import resource
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def soak(repeats=3, out_path="results/soak.json"):
+    """python evlp.py soak: the quick pipeline `repeats` times in one process, from scratch each time;
+    reports current and peak RSS after each run (a leak shows as RSS growing run after run)."""
+    import gc
+    import resource
+    res = {"command": "python evlp.py soak", "runs": []}
+    for i in range(repeats):
+        cfg = replace(quick(Config()), name="soak")
+        shutil.rmtree(os.path.join("runs", cfg.name), ignore_errors=True)
+        t0 = time.perf_counter()
+        m, _ = pipeline(cfg, progress=False)
+        gc.collect()
+        res["runs"].append({"seconds": time.perf_counter() - t0, "sr_mean": m["eval"]["sr_mean"], "rss_mb": _rss_mb(),
+                            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
+        print(f"soak run {i + 1}/{repeats}: {res['runs'][-1]}")
+    res["rss_growth_mb"] = res["runs"][-1]["rss_mb"] - res["runs"][0]["rss_mb"]
+    res["same_result_each_run"] = len({r["sr_mean"] for r in res["runs"]}) == 1
+    shutil.rmtree(os.path.join("runs", "soak"), ignore_errors=True)
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    return res
+
 # ----------------------------------------------------------------------------- command line
 
 
@@ -1372,18 +1620,30 @@ def _device(name):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
-    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench"])
+    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "table1", "compressibility"])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
+    ap.add_argument("--seeds", default="0,1,2", help="table1: training seeds")
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")
     args = ap.parse_args(argv)
     if args.command == "bench":
         return bench(args.quick)
+    if args.command == "soak":
+        return soak()
+    if args.command == "compressibility":
+        return compressibility(_config_from_args(args))
+    if args.command == "table1":
+        cfg = _config_from_args(args)
+        return table1(cfg, seeds=[int(s) for s in args.seeds.split(",")])
     cfg = _config_from_args(args)
     _device(cfg.device)
     t0 = time.perf_counter()
     metrics, _ = pipeline(cfg)
+    if dist_world() > 1:
+        torch.distributed.destroy_process_group()
+        if int(os.environ["RANK"]) > 0:
+            return metrics
     print_sr_table(metrics)
     os.makedirs("results", exist_ok=True)
     summary = {"command": "python evlp.py" + (" --quick" if args.quick else ""), "config": asdict(cfg),

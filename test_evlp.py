@@ -69,6 +69,40 @@ def test_valid_actions_contain_the_oracle_step_and_each_one_makes_progress():
             assert e2.progress() > before, f"{task}: {a} made no progress"
 
 
+def _permuted(env, perm):
+    """The same scene with the objects stored in another order (indices remapped everywhere)."""
+    e = copy.deepcopy(env)
+    new = {old: i for i, old in enumerate(perm)}
+    e.objects = [copy.deepcopy(env.objects[old]) for old in perm]
+    for o in e.objects:
+        o.support = None if o.support is None else new[o.support]
+        o.container = None if o.container is None else new[o.container]
+    g = e.goal
+    g.named = [new[j] for j in g.named]
+    g.towers = [[new[j] for j in t] for t in g.towers]
+    g.targets = {new[j]: t for j, t in g.targets.items()}
+    remap = lambda k: None if k is None else new[k]
+    e._start = [(x, y, lvl, remap(sup), remap(cont)) for x, y, lvl, sup, cont in (env._start[old] for old in perm)]
+    return e
+
+
+def test_oracle_depends_only_on_what_is_visible_not_on_object_indices():
+    """Demos must be learnable from pixels: reordering the hidden object list never changes the expert's
+    words (ties are broken by the visible order big < small, palette, A-Z), nor the frame."""
+    rng = np.random.default_rng(0)
+    for task in envs.TASKS:
+        for seed in (1, 5):
+            env = envs.BlockWorldEnv(task)
+            env.reset(seed=seed)
+            for _ in range(2):
+                perm = rng.permutation(len(env.objects))
+                e2 = _permuted(env, perm)
+                assert np.array_equal(env.render(), e2.render()), task
+                assert env.oracle_step()[0] == e2.oracle_step()[0], task
+                assert env.valid_actions() == e2.valid_actions(), task
+            env.move(*env.oracle_step()[1:])
+
+
 def _table(env):
     return [o for o in env.unwrapped.objects if o.movable and o.level == 0 and o.container is None]
 
@@ -480,7 +514,7 @@ def test_loss_trace_is_deterministic_for_a_seed(parts):
         torch.manual_seed(seed)
         t = evlp.Tokenizer(cfg)
         draw = evlp._sampler(len(D["x_t"]), 8, seed)
-        return evlp._loop(t.parameters(), 4, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0], cfg)
+        return evlp._loop(t, 4, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0], cfg)
     assert trace(0) == trace(0) and trace(0) != trace(1)
 
 
@@ -518,6 +552,27 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     t0 = __import__("time").perf_counter()
     m2, _ = evlp.pipeline(cfg, progress=False)
     assert __import__("time").perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
+
+
+def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
+    """torchrun + DDP (gloo): each rank draws its own batches (seed + 1000 * rank), so the ranks' weights
+    stay bit-identical only if the gradients really are averaged; the pipeline records every rank's digest."""
+    import subprocess, sys, json, os
+    tiny = ["--d_model", "32", "--n_layer", "2", "--n_head", "2", "--tok_width", "16", "--sem_dim", "8",
+            "--policy_width", "8", "--batch", "4", "--episodes", "2", "--eval_episodes", "1"]
+    steps = ["--tok_steps", "3", "--sem_steps", "3", "--pretrain_steps", "3", "--sft_steps", "3", "--rsft_steps", "2",
+             "--policy_steps", "3"]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           os.path.join(os.path.dirname(os.path.abspath(__file__)), "evlp.py"), "--quick", "--name", "ddp", *tiny, *steps]
+    out = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    m = json.load(open(tmp_path / "runs" / "ddp" / "metrics.json"))
+    assert m["ddp"]["world_size"] == 2
+    digests = m["ddp"]["digests"]
+    assert {"tokenizer", "semantic", "planner_pretrain", "planner_sft", "planner_rsft", "policy_multimodal"} <= set(digests)
+    for stage, d in digests.items():
+        assert len(d) == 2 and d[0] == d[1], stage
+    assert 0 <= m["eval"]["sr_mean"] <= 1
 
 
 # ============================================================================= notebooks
