@@ -561,9 +561,10 @@ class BlockWorldEnv(gym.Env):
         if i is None:
             return f"failed pick: no block or letter at ({pick[0]:.3f}, {pick[1]:.3f})"
         o = self.objects[i]
+        riders = self._above(i)   # suction on the exposed rim of a covered block lifts what sits on it too
         half = o.side / 2
         px, py = float(np.clip(place[0], half, 1 - half)), float(np.clip(place[1], half, 1 - half))
-        below = self._topmost(px, py, kinds=("block",), exclude=i) if o.kind == "block" else None
+        below = self._topmost(px, py, kinds=("block",), exclude={i, *riders}) if o.kind == "block" else None
         bowl = next((j for j, b in enumerate(self.objects) if b.kind == "bowl"
                      and (b.x - px) ** 2 + (b.y - py) ** 2 < BOWL_R ** 2), None)
         if below is not None:  # stacked: self-aligns on the block underneath
@@ -574,11 +575,24 @@ class BlockWorldEnv(gym.Env):
             o.x, o.y, o.level, o.support, o.container = b.x, b.y, 0, None, bowl
         else:
             o.x, o.y, o.level, o.support, o.container = px, py, 0, None, None
+        for n, k in enumerate(riders, 1):
+            r = self.objects[k]
+            r.x, r.y, r.level, r.container = o.x, o.y, o.level + n, None
+        if below is None and bowl is None:
             self._settle(i)
         return None
 
-    def _topmost(self, x, y, kinds, exclude=None):
-        hits = [(o.level, j) for j, o in enumerate(self.objects) if o.kind in kinds and j != exclude
+    def _above(self, j):
+        """The objects stacked on j, bottom-up."""
+        above = {o.support: k for k, o in enumerate(self.objects) if o.support is not None}
+        out = []
+        while j in above:
+            j = above[j]
+            out.append(j)
+        return out
+
+    def _topmost(self, x, y, kinds, exclude=()):
+        hits = [(o.level, j) for j, o in enumerate(self.objects) if o.kind in kinds and j not in exclude
                 and abs(o.x - x) <= o.side / 2 and abs(o.y - y) <= o.side / 2]
         return max(hits)[1] if hits else None
 
@@ -748,10 +762,7 @@ class BlockWorldEnv(gym.Env):
 
     def _free_top(self, j):
         """The object to move first to free j: the top of j's stack (j itself if nothing is on it)."""
-        above = {o.support: k for k, o in enumerate(self.objects) if o.support is not None}
-        while j in above:
-            j = above[j]
-        return j
+        return ([j] + self._above(j))[-1]
 
     def _park(self, j):
         avoid = set(self.goal.park_avoid)

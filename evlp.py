@@ -1485,12 +1485,16 @@ def table1(base, seeds=(0, 1, 2), systems=tuple(TABLE1), out_path="results/table
             cfg = replace(base, seed=seed, name=f"table1_s{seed}_{system}", **TABLE1[system])
             if system != "evlp_rsft":
                 _share(f"table1_s{seed}_evlp_rsft", cfg.name, [*SHARED, *SHARED_BY.get(system, ())])
+            elif _same_config(base.name, cfg):   # `python evlp.py` already trained exactly this system
+                _share(base.name, cfg.name, os.listdir(os.path.join("runs", base.name)))
             m, (tok, _, planner, _) = pipeline(cfg)
             row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
             if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
                 ev = evaluate(System(system, cfg, tok, planner, "oracle", text=True, image=False),
                               episodes=cfg.eval_episodes)
                 row["oracle_actor"] = {"sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"]}
+            pol = next(v for k, v in m["stages"].items() if k.startswith("policy_"))
+            row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
             row["seconds"] = m["seconds"]["total"]
             runs[key] = row
             _write_table1(res, out_path)
@@ -1504,6 +1508,13 @@ def _share(src, dst, files):
         a, b = os.path.join("runs", src, f), os.path.join("runs", dst, f)
         if os.path.exists(a) and not os.path.exists(b):
             shutil.copy(a, b)
+
+
+def _same_config(name, cfg):
+    """True when runs/<name> finished with cfg in every field but the name."""
+    path = os.path.join("runs", name, "metrics.json")
+    stored = json.load(open(path)).get("config") if os.path.exists(path) else None
+    return stored is not None and {**stored, "name": cfg.name} == asdict(cfg)
 
 
 def compressibility(base, out_path="results/compressibility.json"):

@@ -1,5 +1,6 @@
 """EVLP-mini tests: the world (envs.py), the method (evlp.py), the pipeline and the notebooks, at toy size."""
 import copy
+import os
 
 import numpy as np
 import pytest
@@ -127,6 +128,28 @@ def test_block_placed_off_its_support_falls_to_the_table():
     assert u.objects[a].level == 1 and u.objects[a].support == b
     u.move((u.objects[a].x, u.objects[a].y), (u.objects[b].x + 0.2, u.objects[b].y))
     assert u.objects[a].level == 0 and u.objects[a].support is None
+
+
+def test_picking_a_covered_block_by_its_rim_carries_its_stack_and_never_makes_a_cycle():
+    """A small block on a big one leaves the big block's rim exposed: suction there lifts both. Placing the
+    pair onto the small block's old spot or onto another block must not make a block rest on itself
+    (this once looped forever in the closed loop)."""
+    env = envs.BlockWorldEnv("stack-all")
+    env.reset(seed=0)
+    big = next(j for j, o in enumerate(env.objects) if o.size == "big")
+    small = next(j for j, o in enumerate(env.objects) if o.size == "small")
+    other = next(j for j, o in enumerate(env.objects) if j not in (big, small))
+    B = env.objects[big]
+    env.move((env.objects[small].x, env.objects[small].y), (B.x, B.y))
+    assert env.objects[small].support == big
+    rim = (B.x + envs.SIZES["big"] / 2 - 0.005, B.y)             # on the big block, off the small one
+    env.move(rim, (B.x, B.y))                                     # onto the spot its own rider occupies
+    assert env.objects[small].support == big and env.objects[big].support is None
+    O = env.objects[other]
+    env.move((B.x + envs.SIZES["big"] / 2 - 0.005, B.y), (O.x, O.y))
+    assert env.objects[big].support == other and env.objects[small].support == big
+    assert (env.objects[big].level, env.objects[small].level) == (env.objects[other].level + 1, env.objects[other].level + 2)
+    assert env.objects[small].x == env.objects[big].x == O.x and env.progress() >= 0   # progress walks the stacks
 
 
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -552,6 +575,21 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     t0 = __import__("time").perf_counter()
     m2, _ = evlp.pipeline(cfg, progress=False)
     assert __import__("time").perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
+
+
+def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = evlp.replace(tiny_cfg(), eval_episodes=1, episodes=3)
+    out = str(tmp_path / "t1.json")
+    res = evlp.table1(cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
+    assert set(res["systems"]) == {"end_to_end", "evlp_rsft"} and res["seeds"] == [0]
+    for fam in (*envs.FAMILIES, "mean"):
+        assert 0 <= res["systems"]["evlp_rsft"][fam]["mean"] <= 1 and res["systems"]["evlp_rsft"][fam]["std"] == 0
+    assert "oracle_actor" in res["runs"]["evlp_rsft/seed0"] and "oracle_actor" not in res["runs"]["end_to_end/seed0"]
+    assert not os.path.exists(tmp_path / "runs" / "table1_s0_end_to_end" / "planner_sft.pt")   # no planner trained
+    t0 = __import__("time").perf_counter()
+    again = evlp.table1(cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
+    assert __import__("time").perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
