@@ -567,7 +567,9 @@ class BlockWorldEnv(gym.Env):
         below = self._topmost(px, py, kinds=("block",), exclude={i, *riders}) if o.kind == "block" else None
         bowl = next((j for j, b in enumerate(self.objects) if b.kind == "bowl"
                      and (b.x - px) ** 2 + (b.y - py) ** 2 < BOWL_R ** 2), None)
-        if below is not None:  # stacked: self-aligns on the block underneath
+        if below is not None:  # stacked: self-aligns on the top of the stack there (one block on a block)
+            chain = [below] + self._above(below)
+            below = chain[chain.index(i) - 1] if i in chain else chain[-1]
             s = self.objects[below]
             o.x, o.y, o.level, o.support, o.container = s.x, s.y, s.level + 1, below, None
         elif bowl is not None:
@@ -1016,6 +1018,7 @@ def random_move(env, rng):
     """A random pick-and-place of one of the task's named objects to a random point (for recovery tests)."""
     u = env.unwrapped
     free = [j for j in u.goal.named if u._free_top(j) == j]
+    free = free or [j for j, o in enumerate(u.objects) if o.movable and u._free_top(j) == j]   # all named ones covered
     j = free[rng.integers(len(free))]
     return np.array([u.objects[j].x, u.objects[j].y, *rng.uniform(0.05, 0.95, 2)], np.float32)
 

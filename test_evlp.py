@@ -149,6 +149,10 @@ def test_picking_a_covered_block_by_its_rim_carries_its_stack_and_never_makes_a_
     env.move((B.x + envs.SIZES["big"] / 2 - 0.005, B.y), (O.x, O.y))
     assert env.objects[big].support == other and env.objects[small].support == big
     assert (env.objects[big].level, env.objects[small].level) == (env.objects[other].level + 1, env.objects[other].level + 2)
+    third = next(j for j, o in enumerate(env.objects) if j not in (big, small, other))
+    rim = (B.x + envs.SIZES["big"] / 2 - 0.005, B.y)
+    env.move((env.objects[third].x, env.objects[third].y), rim)  # onto the big block's rim: lands on the top
+    assert env.objects[third].support == small
     assert env.objects[small].x == env.objects[big].x == O.x and env.progress() >= 0   # progress walks the stacks
 
 
@@ -160,8 +164,12 @@ def test_property_random_actions_keep_physics_invariants(task, seed, actions):
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     for k, a in enumerate(actions):
-        if k % 2:  # alternate between arbitrary points and picks that hit an object
+        if k % 3 == 1:  # cycle through arbitrary points, picks that hit an object, picks on a block's rim
             a = envs.random_move(env, rng)
+        elif k % 3 == 2:
+            o = env.unwrapped.objects[rng.integers(len(env.unwrapped.objects))]
+            h = o.side / 2 - 0.004
+            a = (o.x + rng.choice([-h, h]), o.y + rng.choice([-h, h]), a[2], a[3])
         obs, r, term, trunc, info = env.step(np.array(a, np.float32))
         assert obs["image"].shape == (64, 64, 3) and np.isfinite(r)
         objs = _table(env)
@@ -172,6 +180,8 @@ def test_property_random_actions_keep_physics_invariants(task, seed, actions):
             if o.support is not None:
                 s = env.unwrapped.objects[o.support]
                 assert o.level == s.level + 1 and (o.x, o.y) == (s.x, s.y)
+        supports = [o.support for o in env.unwrapped.objects if o.support is not None]
+        assert len(supports) == len(set(supports)), "two objects rest directly on one block"
 
 
 @settings(max_examples=30, deadline=None)
