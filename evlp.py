@@ -63,7 +63,7 @@ class Config:
     fg_weight: float = 5.0          # extra reconstruction weight on non-background pixels (objects are small)
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
-    sem_steps: int = 300            # sigmoid-loss training steps
+    sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     head_bits: int = 8              # each token id is predicted as tok_bits/head_bits factorized sub-ids
@@ -74,7 +74,7 @@ class Config:
     lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
     pretrain_steps: int = 400       # IDM + FDM joint pretraining steps (Sec. 2.2)
-    sft_steps: int = 2000           # SFT steps (Eq. 3)
+    sft_steps: int = 1800           # SFT steps (Eq. 3)
     rsft_steps: int = 200           # RSFT steps (Eq. 5); SFT-only variants train as long with SFT
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
