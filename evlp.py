@@ -94,6 +94,7 @@ class Config:
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
     policy_steps: int = 600         # policy training steps
     policy_width: int = 16          # policy conv channels
+    goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
     # evaluation
     eval_episodes: int = 50         # closed-loop test episodes per task (odd seeds from 10001)
 
@@ -776,13 +777,19 @@ def _xy_to_pixel(xy, S):
     return p[:, 1] * S + p[:, 0]
 
 
-def policy_loss(policy, b):
-    """Cross-entropy of the expert pick and place pixels (App. E); the place pass sees the expert pick."""
+def policy_loss(policy, b, goal_dropout=0.0):
+    """Cross-entropy of the expert pick and place pixels (App. E); the place pass sees the expert pick.
+    goal_dropout (multimodal only): the chance that a sample's goal image is x_t itself, i.e. carries no
+    information, so the words must suffice when an imagined subgoal is poor."""
     S = b["x_t"].shape[-1]
     text = b["instr"] if policy.mode == "instruction" else b["act"]
     zero = torch.zeros(len(b["x_t"]), 1, S, S, device=b["x_t"].device)
-    lp = policy(b["x_t"], b["x_next"], text, zero)
-    lq = policy(b["x_t"], b["x_next"], text, Policy.heatmap(b["pick"], S))
+    goal = b["x_next"]
+    if policy.mode == "multimodal" and goal_dropout > 0:
+        drop = torch.rand(len(goal), 1, 1, 1, device=goal.device) < goal_dropout
+        goal = torch.where(drop, b["x_t"], goal)
+    lp = policy(b["x_t"], goal, text, zero)
+    lq = policy(b["x_t"], goal, text, Policy.heatmap(b["pick"], S))
     return F.cross_entropy(lp, _xy_to_pixel(b["pick"], S)) + F.cross_entropy(lq, _xy_to_pixel(b["place"], S))
 
 # ----------------------------------------------------------------------------- data
@@ -1117,7 +1124,7 @@ def train_policy(cfg, mode, D, V):
     pol = Policy(cfg, mode).to(cfg.device)
     draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5)
     trace = _loop(pol, cfg.policy_steps, 2e-3, f"policy-{mode}",
-                  lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device)), cfg)
+                  lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
     return pol, {"loss": trace[-20:], **policy_metrics(pol, V, cfg)}
 
 
@@ -1239,7 +1246,7 @@ def pipeline(cfg, progress=True):
     def timed(name, fn):
         t0 = time.perf_counter()
         out = fn()
-        timers[name] = timers.get(name, 0.0) + time.perf_counter() - t0
+        timers[name] = time.perf_counter() - t0   # the latest run of the stage: what a fresh run costs
         return out
 
     def stage(name, kind, modules, train):
