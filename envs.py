@@ -15,6 +15,7 @@ References: LoHoRavens (Zhang et al., 2023), Ravens / Transporter (Zeng et al., 
 """
 import argparse
 import io
+import os
 import re
 import time
 import zipfile
@@ -1156,7 +1157,6 @@ def contact_sheet(path="results/world.png", seed=10001, image_size=64):
             axes[row, c].set_title(label, fontsize=8)
             axes[row, c].axis("off")
     fig.tight_layout()
-    import os
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     fig.savefig(path, dpi=80)
     plt.close(fig)
@@ -1170,10 +1170,15 @@ if __name__ == "__main__":
     ap.add_argument("--bench", action="store_true", help="env steps/s and collection episodes/s")
     ap.add_argument("--sheet", action="store_true", help="write results/world.png")
     args = ap.parse_args()
-    if args.check:
-        print(f"{'task':24s} {'family':9s} {'reset':>6s} {'recov':>6s} {'n_rec':>5s} {'moves':>5s} {'min':>3s} {'max':>3s} {'ep/s':>6s}")
+    if args.check:   # printed and written to results/world_check.txt
+        lines = [f"python envs.py --check --seeds {args.seeds}",
+                 f"{'task':24s} {'family':9s} {'reset':>6s} {'recov':>6s} {'n_rec':>5s} {'moves':>5s} {'min':>3s} {'max':>3s} {'ep/s':>6s}"]
         for r in check(args.seeds):
-            print(f"{r[0]:24s} {r[1]:9s} {r[2]:6.3f} {r[3]:6.3f} {r[4]:5d} {r[5]:5.2f} {r[6]:3d} {r[7]:3d} {r[8]:6.1f}")
+            lines.append(f"{r[0]:24s} {r[1]:9s} {r[2]:6.3f} {r[3]:6.3f} {r[4]:5d} {r[5]:5.2f} {r[6]:3d} {r[7]:3d} {r[8]:6.1f}")
+        print("\n".join(lines))
+        if args.seeds == 200:
+            os.makedirs("results", exist_ok=True)
+            open("results/world_check.txt", "w").write("\n".join(lines) + "\n")
     if args.bench:
         print(bench())
     if args.sheet or not (args.check or args.bench):

@@ -1107,6 +1107,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
         _, img = model([b["x_t"]], _task(n, "<fdm>", cfg.device), act_in=b["act_in"], image_targets=b["tgt_next"])
         gen = u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
         out["fdm_psnr"], out["copy_xt_psnr"] = float(psnr(gen, x_n).mean()), float(psnr(x_t, x_n).mean())
+        out["fdm_ssim"] = float(ssim(gen, x_n).mean())
         out["fdm_token_acc"] = float((img.argmax(-1) == b["tgt_next"]).float().mean())
     act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=cfg.plan_text, image=cfg.generate)
     if act is not None:
@@ -1459,53 +1460,78 @@ def _plot_bench(res, path):
     fig.savefig(path, dpi=90)
     plt.close(fig)
 
-# ----------------------------------------------------------------------------- table 1 (systems x seeds)
+# ----------------------------------------------------------------------------- tables 1, 3, 4, 5 (systems x seeds)
 
-TABLE1 = {  # system -> Config overrides; all get the same demos, tokenizer, semantic encoder and step budgets
-    "end_to_end": dict(policy="instruction"),                 # CLIPort-like: instruction -> pick/place
-    "language_planner": dict(generate=False, policy="language"),   # EVLP w/o Gen (EmbodiedGPT-like)
-    "visual_planner": dict(plan_text=False, policy="image"),  # subgoal images only (SuSIE-like)
-    "evlp_ar": dict(ar=True),                                 # autoregressive image tokens (SFT, no RL)
-    "evlp_sft": dict(rl=False),
-    "evlp_rsft": dict(),
+TABLES = {  # table -> {system: Config overrides}; the first system is the reference whose stages others reuse
+    "table1": {
+        "evlp_rsft": dict(),
+        "evlp_sft": dict(rl=False),
+        "evlp_ar": dict(ar=True),                                      # autoregressive image tokens (SFT only)
+        "visual_planner": dict(plan_text=False, policy="image"),       # subgoal images only (SuSIE-like)
+        "language_planner": dict(generate=False, policy="language"),   # EVLP w/o Gen (EmbodiedGPT-like; table 5)
+        "end_to_end": dict(policy="instruction"),                      # CLIPort-like: instruction -> pick/place
+    },
+    "ablations": {  # table 3, A-G; its next-state columns (FDM given x_t and the action) are table 4
+        "A_full": dict(), "B_wo_en": dict(use_spatial=False), "C_wo_se": dict(use_semantic=False),
+        "D_wo_idm": dict(idm=False), "E_wo_fdm": dict(fdm=False), "F_wo_rl": dict(rl=False), "G_rl_only": dict(sft=False),
+    },
 }
-SHARED = {  # checkpoints one system may take from another trained with identical settings for that stage
-    "demos.npz": "evlp_rsft", "tokenizer.pt": "evlp_rsft", "semantic.pt": "evlp_rsft",
+SHARES = {  # system -> stages it takes from the reference because they are trained identically
+    "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
+    "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
 }
-SHARED_BY = {"evlp_sft": ("planner_pretrain.pt", "planner_sft.pt", "policy_multimodal.pt"),
-             "evlp_ar": ("policy_multimodal.pt",), "visual_planner": ("planner_pretrain.pt",)}
 
 
-def table1(base, seeds=(0, 1, 2), systems=tuple(TABLE1), out_path="results/table1.json"):
-    """python evlp.py table1: closed-loop SR of every table-1 system x seed on the same held-out test seeds,
-    with the learned policy and, for systems that write actions, with the oracle actor. Each system x seed
-    result is saved as it finishes; a rerun skips finished ones, so the table can be filled over several runs."""
+def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
+    """python evlp.py table1 | ablations: closed-loop SR of every system x seed on the same held-out test
+    seeds, with the learned policy and, for systems that write actions, with the oracle actor. Each result
+    is saved as it finishes; a rerun skips finished ones, so a table can be filled over several runs."""
+    spec = TABLES[table]
+    systems = list(spec) if systems is None else [s for s in spec if s in systems]
+    out_path = out_path or f"results/{table}.json"
     res = json.load(open(out_path)) if os.path.exists(out_path) else {}
-    res.update({"command": "python evlp.py table1", "eval_episodes": base.eval_episodes,
+    res.update({"command": f"python evlp.py {table}", "eval_episodes": base.eval_episodes,
                 "seeds": sorted(set(res.get("seeds", [])) | set(seeds))})
     runs = res.setdefault("runs", {})
+    ref = next(iter(spec))
     for seed in seeds:
-        for system in sorted(systems, key=lambda s: s != "evlp_rsft"):   # evlp_rsft first: the others share its stages
+        for system in sorted(systems, key=lambda s: s != ref):   # the reference first: the others reuse its stages
             key = f"{system}/seed{seed}"
             if key in runs:
                 continue
-            cfg = replace(base, seed=seed, name=f"table1_s{seed}_{system}", **TABLE1[system])
-            if system != "evlp_rsft":
-                _share(f"table1_s{seed}_evlp_rsft", cfg.name, [*SHARED, *SHARED_BY.get(system, ())])
-            elif _same_config(base.name, cfg):   # `python evlp.py` already trained exactly this system
-                _share(base.name, cfg.name, os.listdir(os.path.join("runs", base.name)))
+            cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{system}", **spec[system])
+            same = _run_with_config(cfg)
+            if same:   # exactly this system was trained before (e.g. by `python evlp.py`): reuse it whole
+                _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
+            elif system != ref:
+                _share(f"{table}_s{seed}_{ref}", cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt",
+                                                            "policy_multimodal.pt", *SHARES.get(system, ())])
             m, (tok, _, planner, _) = pipeline(cfg)
             row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
             if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
                 ev = evaluate(System(system, cfg, tok, planner, "oracle", text=True, image=False),
                               episodes=cfg.eval_episodes)
                 row["oracle_actor"] = {"sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"]}
+            last = [v for k, v in m["stages"].items() if k.startswith("planner_")]
+            if last and "fdm_psnr" in last[-1]:
+                row["next_state"] = {"psnr": last[-1]["fdm_psnr"], "ssim": last[-1].get("fdm_ssim")}
             pol = next(v for k, v in m["stages"].items() if k.startswith("policy_"))
             row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
             row["seconds"] = m["seconds"]["total"]
             runs[key] = row
-            _write_table1(res, out_path)
-    return _write_table1(res, out_path)
+            _write_table(res, out_path)
+    return _write_table(res, out_path)
+
+
+def _run_with_config(cfg):
+    """A finished run directory trained with cfg in every field but the name, or None."""
+    for name in sorted(os.listdir("runs")) if os.path.isdir("runs") else []:
+        path = os.path.join("runs", name, "metrics.json")
+        if name != cfg.name and os.path.exists(path):
+            m = json.load(open(path))
+            if "eval" in m and {**m.get("config", {}), "name": cfg.name} == asdict(cfg):
+                return name
+    return None
 
 
 def _share(src, dst, files):
@@ -1515,13 +1541,6 @@ def _share(src, dst, files):
         a, b = os.path.join("runs", src, f), os.path.join("runs", dst, f)
         if os.path.exists(a) and not os.path.exists(b):
             shutil.copy(a, b)
-
-
-def _same_config(name, cfg):
-    """True when runs/<name> finished with cfg in every field but the name."""
-    path = os.path.join("runs", name, "metrics.json")
-    stored = json.load(open(path)).get("config") if os.path.exists(path) else None
-    return stored is not None and {**stored, "name": cfg.name} == asdict(cfg)
 
 
 def compressibility(base, out_path="results/compressibility.json"):
@@ -1547,10 +1566,10 @@ def compressibility(base, out_path="results/compressibility.json"):
     return res
 
 
-def _write_table1(res, out_path):
+def _write_table(res, out_path):
     """Aggregate the finished runs into {system: {family: {mean, std}}} over the seeds each has."""
     res["systems"], res["oracle_actor"] = {}, {}
-    for system in TABLE1:
+    for system in dict.fromkeys(k.split("/")[0] for k in res["runs"]):
         rows = [r for k, r in res["runs"].items() if k.split("/")[0] == system]
         if not rows:
             continue
@@ -1564,11 +1583,11 @@ def _write_table1(res, out_path):
                 out[system]["mean"] = {"mean": float(np.mean(sr)), "std": float(np.std(sr)), "n_seeds": len(rs)}
     os.makedirs(os.path.dirname(out_path), exist_ok=True)
     json.dump(res, open(out_path, "w"), indent=1)
-    print_table1(res)
+    print_table(res)
     return res
 
 
-def print_table1(res):
+def print_table(res):
     for title, rows in (("closed-loop SR, learned policy", res["systems"]), ("planner + oracle actor SR", res["oracle_actor"])):
         if not rows:
             continue
@@ -1638,9 +1657,9 @@ def _device(name):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
-    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "table1", "compressibility"])
+    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "table1", "ablations", "compressibility"])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
-    ap.add_argument("--seeds", default="0,1,2", help="table1: training seeds")
+    ap.add_argument("--seeds", default="0,1,2", help="table1 / ablations: training seeds")
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")
@@ -1651,9 +1670,8 @@ def main(argv=None):
         return soak()
     if args.command == "compressibility":
         return compressibility(_config_from_args(args))
-    if args.command == "table1":
-        cfg = _config_from_args(args)
-        return table1(cfg, seeds=[int(s) for s in args.seeds.split(",")])
+    if args.command in TABLES:
+        return run_table(args.command, _config_from_args(args), seeds=[int(s) for s in args.seeds.split(",")])
     cfg = _config_from_args(args)
     _device(cfg.device)
     t0 = time.perf_counter()

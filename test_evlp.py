@@ -591,14 +591,14 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = evlp.replace(tiny_cfg(), eval_episodes=1, episodes=3)
     out = str(tmp_path / "t1.json")
-    res = evlp.table1(cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
+    res = evlp.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
     assert set(res["systems"]) == {"end_to_end", "evlp_rsft"} and res["seeds"] == [0]
     for fam in (*envs.FAMILIES, "mean"):
         assert 0 <= res["systems"]["evlp_rsft"][fam]["mean"] <= 1 and res["systems"]["evlp_rsft"][fam]["std"] == 0
     assert "oracle_actor" in res["runs"]["evlp_rsft/seed0"] and "oracle_actor" not in res["runs"]["end_to_end/seed0"]
     assert not os.path.exists(tmp_path / "runs" / "table1_s0_end_to_end" / "planner_sft.pt")   # no planner trained
     t0 = __import__("time").perf_counter()
-    again = evlp.table1(cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
+    again = evlp.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
     assert __import__("time").perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
