@@ -1141,10 +1141,9 @@ def bench(seconds=2.0):
 
 def contact_sheet(path="results/world.png", seed=10001, image_size=64):
     """Start frame and oracle-solved final frame of every task, with its instruction."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, axes = plt.subplots(4, 10, figsize=(20, 9.6))
+    from matplotlib.figure import Figure   # no pyplot: leaves a notebook's backend alone
+    fig = Figure(figsize=(20, 9.6))
+    axes = fig.subplots(4, 10)
     for k, name in enumerate(TASKS):
         env = BlockWorldEnv(name, image_size=image_size)
         obs, info = env.reset(seed=seed)
@@ -1159,7 +1158,6 @@ def contact_sheet(path="results/world.png", seed=10001, image_size=64):
     fig.tight_layout()
     os.makedirs(os.path.dirname(path) or ".", exist_ok=True)
     fig.savefig(path, dpi=80)
-    plt.close(fig)
     return path
 
 

@@ -1445,10 +1445,9 @@ def print_bench(res):
 
 
 def _plot_bench(res, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.5))
+    from matplotlib.figure import Figure   # no pyplot: leaves a notebook's backend alone
+    fig = Figure(figsize=(9, 3.5))
+    ax = fig.subplots(1, 2)
     for key, a, label in (("scaling_k", ax[0], "K samples"), ("scaling_n", ax[1], "N image positions")):
         xs = sorted(res[key], key=float)
         for m in ("onepass", "ar"):
@@ -1458,7 +1457,6 @@ def _plot_bench(res, path):
     fig.suptitle("subgoal sampling cost: one forward pass vs autoregressive (KV cache)")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
-    plt.close(fig)
 
 # ----------------------------------------------------------------------------- tables 1, 3, 4, 5 (systems x seeds)
 
