@@ -604,6 +604,10 @@ class BlockWorldEnv(gym.Env):
         table = [j for j, o in enumerate(self.objects) if o.movable and o.level == 0 and o.container is None]
         if not _overlaps([self.objects[j] for j in table]):
             return
+        p = self.objects[placed]
+        if any(abs(self.objects[j].x - p.x) < 1e-6 and abs(self.objects[j].y - p.y) < 1e-6 for j in table if j != placed):
+            p.x += 0.002 * np.sign(0.5 - p.x) or 0.002   # dead on top of another: give the contact a direction
+            p.y += 0.002 * np.sign(0.5 - p.y) or 0.002
         space = pymunk.Space()
         space.collision_slop, space.collision_bias = 0.01, 1e-4
         lo, hi = -0.5, 100.5   # walls whose inner faces are the table edges
