@@ -709,9 +709,9 @@ class BlockWorldEnv(gym.Env):
         return min(idx, key=lambda j: self.objects[j].order)
 
     def _main_tower(self, group):
-        """(prefix length, -, tower) of the tower that best starts the goal; ties: visible order of the base."""
+        """(prefix length, tower) of the tower that best starts the goal; ties: visible order of the base."""
         t = min(self._towers(), key=lambda t: (-self._prefix(t, group), self.objects[t[0]].order), default=[])
-        return (self._prefix(t, group) if t else 0), None, t
+        return (self._prefix(t, group) if t else 0), t
 
     def _slot_of(self, j):
         o = self.objects[j]
@@ -729,7 +729,7 @@ class BlockWorldEnv(gym.Env):
         if g.kind == "stack":
             done = total = 0
             for group in g.towers:
-                k, _, t = self._main_tower(group)
+                k, t = self._main_tower(group)
                 done += max(k - 1, 0) + (g.left and k > 0) - (k == len(group) and len(t) > k)
                 total += len(group) - 1 + g.left
             return done, total
@@ -783,7 +783,7 @@ class BlockWorldEnv(gym.Env):
     def _oracle_stack(self):
         g = self.goal
         for group in g.towers:
-            k, _, main = self._main_tower(group)
+            k, main = self._main_tower(group)
             if k == len(group) and len(main) == k:
                 continue
             if len(main) > k and k > 0:                      # something wrong sits on the tower: clear it

@@ -817,6 +817,10 @@ def to_tensors(demos):
             "task": np.asarray(demos["task"]), "episode": np.asarray(demos["episode"])}
 
 
+def _to_u8(t):                                   # (B, 3, S, S) in [0, 1] -> (B, S, S, 3) uint8
+    return (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+
+
 def batch_of(D, idx, device="cpu"):
     return {k: (v[idx].to(device) if torch.is_tensor(v) else v[idx]) for k, v in D.items()}
 
@@ -975,8 +979,7 @@ def tokenizer_metrics(tok, V, cfg):
         t = tok.encode(x[i:i + 256].to(cfg.device))
         ids.append(t.flatten().cpu())
         rec.append(tok.decode(t).cpu())
-    u8 = lambda t: (t.permute(0, 2, 3, 1).numpy() * 255).round().astype(np.uint8)
-    real, rec = u8(x), u8(torch.cat(rec))
+    real, rec = _to_u8(x), _to_u8(torch.cat(rec))
     p, s, fam = psnr(real, rec), ssim(real, rec), _family_of(V["task"])
     counts = torch.bincount(torch.cat(ids), minlength=2 ** cfg.tok_bits).float()
     prob = counts / counts.sum()
@@ -1063,19 +1066,14 @@ def heldout_reward(model, tok, V, cfg, n=64):
             "jpeg_kb": float(np.mean([jpeg_kb(g) for g in gen]))}
 
 
-def _to_u8(t):                                   # (B, 3, S, S) in [0, 1] -> (B, S, S, 3) uint8
-    return (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
-
-
 def make_reward_fn(tok, cfg):
     """(sampled sub-ids (B, K, N, S), batch) -> rewards (B, K): decode each sample, score it (App. C.1 / B.1)."""
     def reward(ids, b):
         B, K = ids.shape[:2]
         with torch.no_grad():
             gen = tok.decode(targets_to_ids(ids, cfg).flatten(0, 1))
-        gen = (gen.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8).reshape(B, K, *gen.shape[2:], 3)
-        x_t = (b["x_t"].permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
-        x_n = (b["x_next"].permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+        gen = _to_u8(gen).reshape(B, K, *gen.shape[2:], 3)
+        x_t, x_n = _to_u8(b["x_t"]), _to_u8(b["x_next"])
         if cfg.reward == "dynamic":
             r = [[dynamic_reward(x_t[i], gen[i, k], x_n[i]) for k in range(K)] for i in range(B)]
         elif cfg.reward in ("compress", "incompress"):
@@ -1094,8 +1092,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     n = min(len(V["x_t"]), 256)
     b = batch_of(V, torch.arange(n), cfg.device)
     out = {}
-    u8 = lambda t: (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
-    x_t, x_n = u8(b["x_t"]), u8(b["x_next"])
+    x_t, x_n = _to_u8(b["x_t"]), _to_u8(b["x_next"])
     truth = [VOCAB.decode(a) for a in b["act"].tolist()]
     if cfg.idm:
         act, _ = model([b["x_t"], b["x_next"]], _task(n, "<idm>", cfg.device), act_in=b["act_in"], want_image=False)
@@ -1105,7 +1102,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
         out["idm_most_frequent_baseline"] = float(np.mean([t == common for t in truth]))
     if cfg.generate and cfg.fdm:
         _, img = model([b["x_t"]], _task(n, "<fdm>", cfg.device), act_in=b["act_in"], image_targets=b["tgt_next"])
-        gen = u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
+        gen = _to_u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
         out["fdm_psnr"], out["copy_xt_psnr"] = float(psnr(gen, x_n).mean()), float(psnr(x_t, x_n).mean())
         out["fdm_ssim"] = float(ssim(gen, x_n).mean())
         out["fdm_token_acc"] = float((img.argmax(-1) == b["tgt_next"]).float().mean())
@@ -1113,7 +1110,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     if act is not None:
         out["plan_exact"] = float(np.mean([VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)]))
     if ids is not None:
-        gen = u8(tok.decode(targets_to_ids(ids[:, 0], cfg)))
+        gen = _to_u8(tok.decode(targets_to_ids(ids[:, 0], cfg)))
         out["subgoal_psnr"], out["subgoal_ssim"] = float(psnr(gen, x_n).mean()), float(ssim(gen, x_n).mean())
         if reward:
             out["subgoal_reward"] = float(np.mean([dynamic_reward(a, g, c) for a, g, c in zip(x_t, gen, x_n)]))
@@ -1165,7 +1162,7 @@ class System:
                 words = act
             if ids is not None:
                 goal_img = self.tok.decode(targets_to_ids(ids[:, 0], self.cfg))
-                subgoals = (goal_img.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+                subgoals = _to_u8(goal_img)
         if self.actor == "oracle":
             return texts, subgoals, None, None
         if self.actor.mode in ("language", "multimodal") and act is None:
@@ -1569,8 +1566,6 @@ def _write_table(res, out_path):
     res["systems"], res["oracle_actor"] = {}, {}
     for system in dict.fromkeys(k.split("/")[0] for k in res["runs"]):
         rows = [r for k, r in res["runs"].items() if k.split("/")[0] == system]
-        if not rows:
-            continue
         for out, get in ((res["systems"], lambda r: r), (res["oracle_actor"], lambda r: r.get("oracle_actor"))):
             rs = [get(r) for r in rows if get(r)]
             if rs:

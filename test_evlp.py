@@ -1,6 +1,10 @@
 """EVLP-mini tests: the world (envs.py), the method (evlp.py), the pipeline and the notebooks, at toy size."""
 import copy
+import json
 import os
+import subprocess
+import sys
+import time
 
 import numpy as np
 import pytest
@@ -583,9 +587,9 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     stages = set(m["stages"])
     assert {"tokenizer", "semantic", "planner_pretrain", "planner_sft", "planner_rsft", "policy_multimodal"} <= stages
     assert set(m["eval"]["sr_family"]) == set(envs.FAMILIES) and 0 <= m["eval"]["sr_mean"] <= 1
-    t0 = __import__("time").perf_counter()
+    t0 = time.perf_counter()
     m2, _ = evlp.pipeline(cfg, progress=False)
-    assert __import__("time").perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
+    assert time.perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
 
 
 def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
@@ -598,15 +602,14 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
         assert 0 <= res["systems"]["evlp_rsft"][fam]["mean"] <= 1 and res["systems"]["evlp_rsft"][fam]["std"] == 0
     assert "oracle_actor" in res["runs"]["evlp_rsft/seed0"] and "oracle_actor" not in res["runs"]["end_to_end/seed0"]
     assert not os.path.exists(tmp_path / "runs" / "table1_s0_end_to_end" / "planner_sft.pt")   # no planner trained
-    t0 = __import__("time").perf_counter()
+    t0 = time.perf_counter()
     again = evlp.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
-    assert __import__("time").perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
+    assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
     """torchrun + DDP (gloo): each rank draws its own batches (seed + 1000 * rank), so the ranks' weights
     stay bit-identical only if the gradients really are averaged; the pipeline records every rank's digest."""
-    import subprocess, sys, json, os
     tiny = ["--d_model", "32", "--n_layer", "2", "--n_head", "2", "--tok_width", "16", "--sem_dim", "8",
             "--policy_width", "8", "--batch", "4", "--episodes", "2", "--eval_episodes", "1"]
     steps = ["--tok_steps", "3", "--sem_steps", "3", "--pretrain_steps", "3", "--sft_steps", "3", "--rsft_steps", "2",
