@@ -23,6 +23,7 @@ import hashlib
 import json
 import math
 import os
+import platform
 import shutil
 import time
 from dataclasses import asdict, dataclass, fields, replace
@@ -817,7 +818,7 @@ def to_tensors(demos):
             "task": np.asarray(demos["task"]), "episode": np.asarray(demos["episode"])}
 
 
-def _to_u8(t):                                   # (B, 3, S, S) in [0, 1] -> (B, S, S, 3) uint8
+def to_u8(t):                                   # (B, 3, S, S) in [0, 1] -> (B, S, S, 3) uint8
     return (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
 
 
@@ -979,7 +980,7 @@ def tokenizer_metrics(tok, V, cfg):
         t = tok.encode(x[i:i + 256].to(cfg.device))
         ids.append(t.flatten().cpu())
         rec.append(tok.decode(t).cpu())
-    real, rec = _to_u8(x), _to_u8(torch.cat(rec))
+    real, rec = to_u8(x), to_u8(torch.cat(rec))
     p, s, fam = psnr(real, rec), ssim(real, rec), _family_of(V["task"])
     counts = torch.bincount(torch.cat(ids), minlength=2 ** cfg.tok_bits).float()
     prob = counts / counts.sum()
@@ -1060,7 +1061,7 @@ def heldout_reward(model, tok, V, cfg, n=64):
     model.eval()
     b = batch_of(V, torch.arange(min(n, len(V["x_t"]))), cfg.device)
     _, ids = model.plan(b["x_t"], b["instr"], text=cfg.plan_text, image=True)
-    gen, x_t, x_n = (_to_u8(t) for t in (tok.decode(targets_to_ids(ids[:, 0], cfg)), b["x_t"], b["x_next"]))
+    gen, x_t, x_n = (to_u8(t) for t in (tok.decode(targets_to_ids(ids[:, 0], cfg)), b["x_t"], b["x_next"]))
     model.train(was)
     return {"dynamic": float(np.mean([dynamic_reward(a, g, c) for a, g, c in zip(x_t, gen, x_n)])),
             "jpeg_kb": float(np.mean([jpeg_kb(g) for g in gen]))}
@@ -1072,8 +1073,8 @@ def make_reward_fn(tok, cfg):
         B, K = ids.shape[:2]
         with torch.no_grad():
             gen = tok.decode(targets_to_ids(ids, cfg).flatten(0, 1))
-        gen = _to_u8(gen).reshape(B, K, *gen.shape[2:], 3)
-        x_t, x_n = _to_u8(b["x_t"]), _to_u8(b["x_next"])
+        gen = to_u8(gen).reshape(B, K, *gen.shape[2:], 3)
+        x_t, x_n = to_u8(b["x_t"]), to_u8(b["x_next"])
         if cfg.reward == "dynamic":
             r = [[dynamic_reward(x_t[i], gen[i, k], x_n[i]) for k in range(K)] for i in range(B)]
         elif cfg.reward in ("compress", "incompress"):
@@ -1092,7 +1093,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     n = min(len(V["x_t"]), 256)
     b = batch_of(V, torch.arange(n), cfg.device)
     out = {}
-    x_t, x_n = _to_u8(b["x_t"]), _to_u8(b["x_next"])
+    x_t, x_n = to_u8(b["x_t"]), to_u8(b["x_next"])
     truth = [VOCAB.decode(a) for a in b["act"].tolist()]
     if cfg.idm:
         act, _ = model([b["x_t"], b["x_next"]], _task(n, "<idm>", cfg.device), act_in=b["act_in"], want_image=False)
@@ -1102,7 +1103,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
         out["idm_most_frequent_baseline"] = float(np.mean([t == common for t in truth]))
     if cfg.generate and cfg.fdm:
         _, img = model([b["x_t"]], _task(n, "<fdm>", cfg.device), act_in=b["act_in"], image_targets=b["tgt_next"])
-        gen = _to_u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
+        gen = to_u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
         out["fdm_psnr"], out["copy_xt_psnr"] = float(psnr(gen, x_n).mean()), float(psnr(x_t, x_n).mean())
         out["fdm_ssim"] = float(ssim(gen, x_n).mean())
         out["fdm_token_acc"] = float((img.argmax(-1) == b["tgt_next"]).float().mean())
@@ -1110,7 +1111,7 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     if act is not None:
         out["plan_exact"] = float(np.mean([VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)]))
     if ids is not None:
-        gen = _to_u8(tok.decode(targets_to_ids(ids[:, 0], cfg)))
+        gen = to_u8(tok.decode(targets_to_ids(ids[:, 0], cfg)))
         out["subgoal_psnr"], out["subgoal_ssim"] = float(psnr(gen, x_n).mean()), float(ssim(gen, x_n).mean())
         if reward:
             out["subgoal_reward"] = float(np.mean([dynamic_reward(a, g, c) for a, g, c in zip(x_t, gen, x_n)]))
@@ -1162,7 +1163,7 @@ class System:
                 words = act
             if ids is not None:
                 goal_img = self.tok.decode(targets_to_ids(ids[:, 0], self.cfg))
-                subgoals = _to_u8(goal_img)
+                subgoals = to_u8(goal_img)
         if self.actor == "oracle":
             return texts, subgoals, None, None
         if self.actor.mode in ("language", "multimodal") and act is None:
@@ -1224,10 +1225,12 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
 # ----------------------------------------------------------------------------- the pipeline
 
 
-def pipeline(cfg, progress=True):
+def pipeline(cfg, progress=True, until=None):
     """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
     Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining.
-    Under torchrun every rank trains (DDP) and rank 0 alone writes files and runs the evaluation."""
+    `until` ("semantic" | "planner_pretrain" | "planner" | "policy") stops after that stage; the models not
+    reached yet come back as None. Under torchrun every rank trains (DDP) and rank 0 alone writes files and
+    runs the evaluation."""
     cfg = init_distributed(cfg)
     rank = dist_rank()
     progress = progress and rank == 0
@@ -1278,6 +1281,8 @@ def pipeline(cfg, progress=True):
     sem = SemanticEncoder(cfg).to(cfg.device)
     stage("semantic", "semantic", {"semantic": sem}, lambda: _train_into(sem, train_semantic(cfg, D, V)))
     sem.eval().requires_grad_(False)
+    if until == "semantic":
+        return metrics, (tok, sem, None, None)
     D, V = timed("tokenize", lambda: (add_image_targets(D, tok, cfg), add_image_targets(V, tok, cfg)))
 
     model = EVLP(cfg, tok, sem).to(cfg.device)
@@ -1291,12 +1296,18 @@ def pipeline(cfg, progress=True):
         if on and steps > 0:
             stage(f"planner_{name}", "planner", {"planner": model},
                   lambda: {**train_planner(cfg, model, D, name, steps, reward_fn, probe), **planner_metrics(model, tok, V, cfg)})
+        if until == f"planner_{name}":
+            return metrics, (tok, sem, model.eval(), None)
     model.eval()
+    if until == "planner":
+        return metrics, (tok, sem, model, None)
 
     mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
     pol = Policy(cfg, mode).to(cfg.device)
     stage(f"policy_{mode}", "policy", {"policy": pol}, lambda: _train_into(pol, train_policy(cfg, mode, D, V)))
     pol.eval()
+    if until == "policy":
+        return metrics, (tok, sem, model, pol)
 
     system = System(cfg.name, cfg, tok, model if mode != "instruction" else None, pol,
                     text=cfg.plan_text, image=cfg.generate)
@@ -1309,6 +1320,18 @@ def pipeline(cfg, progress=True):
     metrics["seconds"]["total"] = sum(v for k, v in timers.items() if k != "total")
     json.dump(metrics, open(mpath, "w"), indent=1)
     return metrics, (tok, sem, model, pol)
+
+
+def notebook_config(quick_mode=False):
+    """The run the notebooks share: runs/default once `python evlp.py` has finished it, else a notebook-sized
+    run that the first notebook to need a stage trains (the next ones load it); --quick budgets for CI."""
+    if quick_mode:
+        return replace(quick(Config()), name="nb_quick")
+    done = os.path.join("runs", "default", "metrics.json")
+    if os.path.exists(done) and "eval" in json.load(open(done)):
+        return Config()
+    return replace(Config(), name="notebook", episodes=12, tok_steps=500, sem_steps=400, pretrain_steps=200,
+                   sft_steps=300, rsft_steps=80, policy_steps=300, eval_episodes=4)
 
 
 def _train_into(module, result):
@@ -1363,16 +1386,24 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
     return out
 
 
-def bench(quick_mode=False, out_path="results/bench.json"):
+def machine():
+    """The CPU a number was measured on (timings differ ~3x between the 2-core machines this project ran on)."""
+    model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?") \
+        if os.path.exists("/proc/cpuinfo") else platform.processor()
+    return f"{model}, {os.cpu_count()} cores, torch {torch.__version__}"
+
+
+def bench(quick_mode=False, out_path=None):
     """python evlp.py bench: sampling efficiency (one-pass vs AR over K and N), stage throughput, env and
-    reward speed, peak memory. Writes results/bench.json and results/bench.png."""
+    reward speed, peak memory. Writes results/bench.json and .png (--quick: results/bench_quick.*)."""
     import resource
     torch.set_num_threads(2)
     set_seed(0)
     cfg = Config()
     if quick_mode:
         cfg = replace(quick(cfg), tok_steps=5)
-    res = {"command": "python evlp.py bench" + (" --quick" if quick_mode else ""), "threads": 2}
+    out_path = out_path or ("results/bench_quick.json" if quick_mode else "results/bench.json")
+    res = {"command": "python evlp.py bench" + (" --quick" if quick_mode else ""), "threads": 2, "machine": machine()}
     weights, tok, sem = None, Tokenizer(cfg).eval(), SemanticEncoder(cfg).eval()
     ck = os.path.join("runs", cfg.name, "planner_rsft.pt")
     if os.path.exists(ck) and not quick_mode:   # trained weights when the default pipeline has run
@@ -1498,9 +1529,11 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             same = _run_with_config(cfg)
             if same:   # exactly this system was trained before (e.g. by `python evlp.py`): reuse it whole
                 _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
-            elif system != ref:
-                _share(f"{table}_s{seed}_{ref}", cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt",
-                                                            "policy_multimodal.pt", *SHARES.get(system, ())])
+            elif system != ref:   # the reference's stages, from its own run or any run with its config
+                ref_cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{ref}", **spec[ref])
+                src = ref_cfg.name if os.path.isdir(os.path.join("runs", ref_cfg.name)) else _run_with_config(ref_cfg)
+                _share(src or ref_cfg.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt",
+                                                       "policy_multimodal.pt", *SHARES.get(system, ())])
             m, (tok, _, planner, _) = pipeline(cfg)
             row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
             if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
@@ -1675,7 +1708,7 @@ def main(argv=None):
             return metrics
     print_sr_table(metrics)
     os.makedirs("results", exist_ok=True)
-    summary = {"command": "python evlp.py" + (" --quick" if args.quick else ""), "config": asdict(cfg),
+    summary = {"command": "python evlp.py" + (" --quick" if args.quick else ""), "machine": machine(), "config": asdict(cfg),
                "seconds": metrics["seconds"], "eval": {k: v for k, v in metrics["eval"].items() if k != "per_task"},
                "sr_per_task": {t: v["sr"] for t, v in metrics["eval"]["per_task"].items()},
                "stages": {k: {m: v for m, v in st.items() if not isinstance(v, list)} for k, st in metrics["stages"].items()}}

@@ -1,6 +1,7 @@
 """EVLP-mini tests: the world (envs.py), the method (evlp.py), the pipeline and the notebooks, at toy size."""
 import copy
 import json
+import shutil
 import os
 import subprocess
 import sys
@@ -628,8 +629,14 @@ def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_pat
 
 
 # ============================================================================= notebooks
+@pytest.fixture(scope="module")
+def fresh_notebook_run():
+    """The notebooks share runs/nb_quick (each loads what an earlier one trained); start it from scratch."""
+    shutil.rmtree("runs/nb_quick", ignore_errors=True)
+
+
 @pytest.mark.parametrize("path", sorted(__import__("glob").glob("notebooks/*.ipynb")))
-def test_notebook_runs_in_quick_mode(path, monkeypatch, tmp_path):
+def test_notebook_runs_in_quick_mode(path, monkeypatch, fresh_notebook_run):
     import nbformat
     from nbclient import NotebookClient
     monkeypatch.setenv("EVLP_QUICK", "1")

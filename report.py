@@ -1,0 +1,174 @@
+"""python report.py [--write]: the README's results tables, generated from results/*.json.
+
+Every number in README.md's generated block comes from a file in results/, which names the command that wrote it.
+--write replaces the block between the README's `results:begin` / `results:end` markers; without it, print.
+"""
+import json
+import os
+import sys
+
+FAMILIES = ("stacking", "sort", "matching", "shape", "orders", "spell")
+BEGIN, END = "<!-- results:begin (python report.py --write) -->", "<!-- results:end -->"
+
+
+def load(name):
+    path = os.path.join("results", name)
+    return json.load(open(path)) if os.path.exists(path) else None
+
+
+def f(x, d=3):
+    return "-" if x is None else f"{x:.{d}f}"
+
+
+def row(*cells):
+    return "| " + " | ".join(str(c) for c in cells) + " |"
+
+
+def header(*cells):
+    return row(*cells) + "\n" + row(*["---"] * len(cells))
+
+
+def machine(res):
+    return res.get("machine", "the session-2 machine (CPU model not recorded)")
+
+
+def world():
+    path = "results/world_check.txt"
+    if not os.path.exists(path):
+        return []
+    return ["### The world: `python envs.py --check --seeds 200` (`results/world_check.txt`)",
+            "```", open(path).read().rstrip(), "```"]
+
+
+def pipeline():
+    r = load("pipeline_default.json")
+    if r is None:
+        return []
+    st, ev, sec = r["stages"], r["eval"], r["seconds"]
+    tok, pre = st["tokenizer"], st["planner_pretrain"]
+    fam = ", ".join(f"{k} {v['psnr']:.1f} / {v['ssim']:.3f}" for k, v in tok["per_family"].items())
+    out = [f"### The main job: `{r['command']}` (`results/pipeline_default.json`)",
+           f"Measured on {machine(r)}. Stage seconds: "
+           + ", ".join(f"{k} {v:.0f}" for k, v in sec.items() if k != "total") + f"; **total {sec['total']:.0f}** (budget 1200).", "",
+           header("stage", "held-out measurement", "value", "reference"),
+           row("LFQ tokenizer", "PSNR / SSIM", f"{tok['psnr']:.2f} dB / {tok['ssim']:.4f}", "target 30 dB / 0.95"),
+           row("", "per family PSNR / SSIM", fam, ""),
+           row("", "codebook perplexity / codes used", f"{tok['perplexity']:.1f} / {tok['codes_used']}", f"of 2^{r['config']['tok_bits']}"),
+           row("SigLIP stand-in", "frame -> caption top-1 of 64", f(st["semantic"]["retrieval_top1"]), "aim 0.90"),
+           row("IDM + FDM pretraining", "IDM exact action (teacher-forced)", f(pre.get("idm_exact")),
+               f"most frequent action {f(pre.get('idm_most_frequent_baseline'))}"),
+           row("", "FDM next-frame PSNR / sub-token accuracy", f"{f(pre.get('fdm_psnr'), 2)} dB / {f(pre.get('fdm_token_acc'))}",
+               f"copy x_t {f(pre.get('copy_xt_psnr'), 2)} dB")]
+    for name in ("planner_sft", "planner_rsft", "planner_sft_more"):
+        if name in st:
+            s = st[name]
+            out.append(row(name.replace("planner_", "").upper(), "plan exact / subgoal PSNR / SSIM / dynamic reward",
+                           f"{f(s.get('plan_exact'))} / {f(s.get('subgoal_psnr'), 2)} / {f(s.get('subgoal_ssim'))} / {f(s.get('subgoal_reward'))}", ""))
+    pol = next((k, v) for k, v in st.items() if k.startswith("policy_"))
+    out += [row(pol[0].replace("_", " "), "pick / place accuracy (true action and next frame)",
+                f"{f(pol[1]['pick_acc'])} / {f(pol[1]['place_acc'])}", ""), "",
+            f"Closed loop, {ev['episodes']} test episodes per task (odd seeds from 10001), learned policy:", "",
+            header(*FAMILIES, "mean"), row(*[f(ev["sr_family"][x], 2) for x in FAMILIES], f(ev["sr_mean"])), "",
+            f"LA (words in `valid_actions()`) {f(ev.get('valid'))}, exact match to the oracle {f(ev.get('exact'))}; "
+            f"closed-loop subgoal PSNR {f(ev.get('psnr'), 2)} dB, SSIM {f(ev.get('ssim'))}, dynamic reward {f(ev.get('reward'))}."]
+    return out
+
+
+def sr_table(res, key="systems"):
+    out = [header("system", "seeds", *FAMILIES, "mean")]
+    for s, v in res[key].items():
+        n = v["mean"].get("n_seeds", "-")
+        out.append(row(s, n, *[f"{v[x]['mean']:.2f} +- {v[x]['std']:.2f}" for x in FAMILIES],
+                       f"{v['mean']['mean']:.3f} +- {v['mean']['std']:.3f}"))
+    return out
+
+
+def table1():
+    r = load("table1.json")
+    if r is None:
+        return []
+    out = [f"### Table 1 analog: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/table1.json`)",
+           f"SR per family, {r['eval_episodes']} test episodes per task, mean +- std over the seeds each system has finished.", ""]
+    out += sr_table(r) + ["", "Planner + oracle actor (the planner's words executed by `env.ground`):", ""]
+    out += sr_table(r, "oracle_actor") + ["", "Per run: LA valid / exact, closed-loop subgoal PSNR / SSIM / reward, "
+                                          "the policy's held-out single-step pick / place accuracy, and the seconds of the stages the run trained "
+                                          "itself (stages shared with the reference run are not counted):", "",
+                                          header("run", "LA valid", "LA exact", "PSNR", "SSIM", "reward", "policy", "pick", "place", "s")]
+    for k, v in sorted(r["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
+        p = v["policy"]
+        out.append(row(k, f(v.get("valid")), f(v.get("exact")), f(v.get("psnr"), 2), f(v.get("ssim")), f(v.get("reward")),
+                       p["mode"], f(p["pick_acc"]), f(p["place_acc"]), f(v.get("seconds"), 0)))
+    return out
+
+
+def ablations():
+    r = load("ablations.json")
+    if r is None:
+        return []
+    out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`, the variants run so far)", "",
+           header("run", "SR", "oracle-actor SR", "LA valid", "subgoal PSNR / SSIM", "next-state PSNR / SSIM (table 4)")]
+    for k, v in r["runs"].items():
+        ns = v.get("next_state") or {}
+        out.append(row(k, f(v["sr_mean"]), f((v.get("oracle_actor") or {}).get("sr_mean")), f(v.get("valid")),
+                       f"{f(v.get('psnr'), 2)} / {f(v.get('ssim'))}", f"{f(ns.get('psnr'), 2)} / {f(ns.get('ssim'))}"))
+    return out
+
+
+def compressibility():
+    r = load("compressibility.json")
+    if r is None:
+        return []
+    out = [f"### Compressibility, App. B.1: `{r['command']}` (`results/compressibility.json`)", "",
+           header("reward", "held-out JPEG kB start -> end", "held-out dynamic reward start -> end", "closed-loop SR")]
+    for k, v in r["runs"].items():
+        c = v["heldout_curve"]
+        out.append(row(k, f"{c[0][1]['jpeg_kb']:.3f} -> {c[-1][1]['jpeg_kb']:.3f}",
+                       f"{c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}", f(v.get("sr_mean"))))
+    return out
+
+
+def bench():
+    r = load("bench.json")
+    if r is None:
+        return []
+    k, n = r["scaling_k"], r["scaling_n"]
+    return [f"### Sampling efficiency and throughput: `{r['command']}` (`results/bench.json`, `results/bench.png`)",
+            f"Measured on {machine(r)}, weights {r.get('weights', 'untrained')}, N = {r['n_tokens']} image positions.", "",
+            header("seconds for", "1 subgoal image", "8 subgoal images"),
+            row("one-pass head", f(r["onepass_1_s"], 4), f(r["onepass_8_s"], 4)),
+            row("EVLP-AR (KV cache)", f(r["ar_1_s"], 4), f(r["ar_8_s"], 4)),
+            row("paper table 6 (1.5B, GPU)", "one-pass 0.11, AR 5.33", "one-pass 0.13, AR 42.64"), "",
+            f"One-pass 8/1 = {r['onepass_8_over_1']:.2f}x (target <= 1.3). AR / one-pass at K = 8: {r['ar_over_onepass_8']:.1f}x "
+            "(target >= 20). AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
+            + "; over K at N = 64: " + ", ".join(f"K={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in k.items())
+            + f". Dynamic reward {r['reward_ms']:.2f} ms per triple (target <= 1). World {r['env_env_steps_per_s']:.0f} pick-place "
+            f"steps/s with rendering, {r['env_collect_episodes_per_s']:.0f} demo episodes/s. Training samples/s: "
+            + ", ".join(f"{a} {b:.0f}" for a, b in r["train_samples_per_s"].items()) + f". Peak RSS {r['peak_rss_mb']:.0f} MB."]
+
+
+def soak():
+    r = load("soak.json")
+    if r is None:
+        return []
+    return [f"### Soak: `{r['command']}` (`results/soak.json`): the quick pipeline {len(r['runs'])} times in one process",
+            "Seconds " + " / ".join(f"{x['seconds']:.0f}" for x in r["runs"]) + "; RSS after each run "
+            + " / ".join(f"{x['rss_mb']:.0f}" for x in r["runs"]) + f" MB (growth {r['rss_growth_mb']:+.0f} MB); "
+            f"same result each run: {r['same_result_each_run']}."]
+
+
+def report():
+    parts = [world(), pipeline(), table1(), ablations(), compressibility(), bench(), soak()]
+    return "\n\n".join("\n".join(p) for p in parts if p)
+
+
+if __name__ == "__main__":
+    text = report()
+    if "--write" not in sys.argv:
+        print(text)
+        sys.exit()
+    readme = open("README.md").read()
+    if BEGIN not in readme or END not in readme:
+        sys.exit(f"README.md has no {BEGIN} ... {END} block to replace")
+    head, rest = readme.split(BEGIN, 1)
+    open("README.md", "w").write(head + BEGIN + "\n" + text + "\n" + END + rest.split(END, 1)[1])
+    print("README.md results block rewritten from results/*.json")
