@@ -77,6 +77,7 @@ class Config:
     pretrain_steps: int = 400       # IDM + FDM joint pretraining steps (Sec. 2.2)
     sft_steps: int = 1800           # SFT steps (Eq. 3)
     rsft_steps: int = 200           # RSFT steps (Eq. 5); SFT-only variants train as long with SFT
+    last_lr: float = 0.0            # peak LR of that last stage (RSFT / SFT-more); 0 = lr (re-warms to the peak)
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
     reward: str = "dynamic"         # dynamic | compress | incompress
@@ -1047,7 +1048,8 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
         loss, r = rsft_loss(model, b, reward_fn, cfg)
         rewards.append(float(r.mean()))
         return loss
-    trace = _loop(model, steps, cfg.lr, stage, step, cfg)
+    lr = cfg.last_lr if stage in ("rsft", "sft_more") and cfg.last_lr > 0 else cfg.lr
+    trace = _loop(model, steps, lr, stage, step, cfg)
     if probe is not None:
         curve.append((steps, probe()))
     return {"loss": trace, "train_reward": rewards, "heldout_curve": curve}
@@ -1557,7 +1559,8 @@ def _run_with_config(cfg):
         path = os.path.join("runs", name, "metrics.json")
         if name != cfg.name and os.path.exists(path):
             m = json.load(open(path))
-            if "eval" in m and {**m.get("config", {}), "name": cfg.name} == asdict(cfg):
+            # a field added after that run was recorded had its default (new fields keep the old behaviour)
+            if "eval" in m and {**asdict(Config()), **m.get("config", {}), "name": cfg.name} == asdict(cfg):
                 return name
     return None
 

@@ -593,6 +593,29 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert time.perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
 
 
+def test_pipeline_until_stops_after_the_named_stage_and_later_calls_resume(tmp_path, monkeypatch):
+    """The notebooks train the pipeline piece by piece: until='semantic' trains no planner, and a later
+    call with until='planner_pretrain' loads the tokenizer and semantic encoder instead of retraining them."""
+    monkeypatch.chdir(tmp_path)
+    cfg = evlp.replace(tiny_cfg(), name="u", eval_episodes=1, episodes=2)
+    m, (tok, sem, model, pol) = evlp.pipeline(cfg, progress=False, until="semantic")
+    assert tok is not None and sem is not None and model is None and pol is None
+    assert set(m["stages"]) == {"tokenizer", "semantic"} and not (tmp_path / "runs" / "u" / "planner_pretrain.pt").exists()
+    before = dict(m["seconds"])
+    m, (_, _, model, pol) = evlp.pipeline(cfg, progress=False, until="planner_pretrain")
+    assert model is not None and pol is None and "planner_sft" not in m["stages"]
+    assert m["seconds"]["tokenizer"] == before["tokenizer"]   # loaded, not retrained (timers keep the training run)
+
+
+def test_last_lr_sets_the_peak_of_the_last_planner_stage_only(monkeypatch):
+    seen = []
+    monkeypatch.setattr(evlp, "_loop", lambda module, steps, lr, *a, **k: seen.append(lr) or [0.0])
+    cfg = evlp.replace(tiny_cfg(), lr=1e-3, last_lr=1e-4)
+    D = {"x_t": torch.zeros(4, 3, 8, 8)}
+    for stage in ("sft", "rsft", "sft_more"):
+        evlp.train_planner(cfg, None, D, stage, 1)
+    assert seen == [1e-3, 1e-4, 1e-4]
+
 def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = evlp.replace(tiny_cfg(), eval_episodes=1, episodes=3)
