@@ -127,6 +127,24 @@ def compressibility():
     return out
 
 
+def last_stage_lr():
+    runs = {n: load(f"pipeline_{n}.json") for n in ("default", "lastlr_rsft", "lastlr_sftmore")}
+    if any(r is None for r in runs.values()):
+        return []
+    sft = runs["default"]["stages"]["planner_sft"]
+    out = ["### The last planner stage's learning rate (`results/pipeline_{default,lastlr_rsft,lastlr_sftmore}.json`)",
+           "The lastlr runs start from `runs/default`'s stages up to SFT and its policy (copied into `runs/<name>/`), then "
+           "`python evlp.py --name lastlr_rsft --last_lr 2e-4` and `python evlp.py --name lastlr_sftmore --last_lr 2e-4 --rl false`. "
+           f"Held-out plan exact of the shared SFT checkpoint: {f(sft['plan_exact'])}.", "",
+           header("run", "last stage", "peak LR", "held-out plan exact", "held-out subgoal reward", "closed-loop SR", "LA valid")]
+    for n, r in runs.items():
+        c, st = r["config"], r["stages"]
+        last = "planner_rsft" if "planner_rsft" in st else "planner_sft_more"
+        out.append(row(n, last.replace("planner_", ""), c.get("last_lr") or c["lr"], f(st[last]["plan_exact"]),
+                       f(st[last]["subgoal_reward"]), f(r["eval"]["sr_mean"]), f(r["eval"]["valid"])))
+    return out
+
+
 def bench():
     r = load("bench.json")
     if r is None:
@@ -157,7 +175,7 @@ def soak():
 
 
 def report():
-    parts = [world(), pipeline(), table1(), ablations(), compressibility(), bench(), soak()]
+    parts = [world(), pipeline(), last_stage_lr(), table1(), ablations(), compressibility(), bench(), soak()]
     return "\n\n".join("\n".join(p) for p in parts if p)
 
 
