@@ -628,7 +628,7 @@ class BlockWorldEnv(gym.Env):
                 body.velocity = (0, 0)
             for j, body in bodies.items():   # a hard table edge: nothing may sink into a wall
                 o, h = self.objects[j], self.objects[j].side / 2
-                o.x, o.y = float(np.clip(body.position.x / 100, h, 1 - h)), float(np.clip(body.position.y / 100, h, 1 - h))
+                o.x, o.y = min(max(body.position.x / 100, h), 1 - h), min(max(body.position.y / 100, h), 1 - h)
                 body.position = (o.x * 100, o.y * 100)
             if not _overlaps([self.objects[j] for j in table]):
                 break
@@ -944,12 +944,10 @@ def _overlap_rect(a, b):
 
 
 def _overlaps(objs, eps=2e-3):
-    if len(objs) < 2:
-        return False
-    p = np.array([(o.x, o.y, o.side) for o in objs])
-    reach = (p[:, None, 2] + p[None, :, 2]) / 2 - eps
-    hit = (np.abs(p[:, None, 0] - p[None, :, 0]) < reach) & (np.abs(p[:, None, 1] - p[None, :, 1]) < reach)
-    return bool(np.triu(hit, 1).any())
+    """Does any pair of squares overlap by more than eps? (a plain loop: a few objects, called in the physics loop)"""
+    p = [(o.x, o.y, o.side) for o in objs]
+    return any(abs(a[0] - b[0]) < (a[2] + b[2]) / 2 - eps and abs(a[1] - b[1]) < (a[2] + b[2]) / 2 - eps
+               for i, a in enumerate(p) for b in p[i + 1:])
 
 
 def _cell_of(x, y):

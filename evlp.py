@@ -1390,8 +1390,9 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
 
 def machine():
     """The CPU a number was measured on (timings differ ~3x between the 2-core machines this project ran on)."""
-    model = next((ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name")), "?") \
-        if os.path.exists("/proc/cpuinfo") else platform.processor()
+    info = dict(ln.split(":", 1) for ln in open("/proc/cpuinfo") if ":" in ln) if os.path.exists("/proc/cpuinfo") else {}
+    info = {k.strip(): v.strip() for k, v in info.items()}
+    model = f"{info['model name']} @ {float(info.get('cpu MHz', 0)):.0f} MHz" if "model name" in info else platform.processor()
     return f"{model}, {os.cpu_count()} cores, torch {torch.__version__}"
 
 
