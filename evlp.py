@@ -1390,8 +1390,10 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
 
 def machine():
     """The CPU a number was measured on (timings differ ~3x between the 2-core machines this project ran on)."""
-    info = dict(ln.split(":", 1) for ln in open("/proc/cpuinfo") if ":" in ln) if os.path.exists("/proc/cpuinfo") else {}
-    info = {k.strip(): v.strip() for k, v in info.items()}
+    info = {}
+    for line in open("/proc/cpuinfo") if os.path.exists("/proc/cpuinfo") else ():
+        key, _, value = line.partition(":")
+        info[key.strip()] = value.strip()
     model = f"{info['model name']} @ {float(info.get('cpu MHz', 0)):.0f} MHz" if "model name" in info else platform.processor()
     return f"{model}, {os.cpu_count()} cores, torch {torch.__version__}"
 

@@ -40,10 +40,7 @@ def world():
             "```", open(path).read().rstrip(), "```"]
 
 
-def pipeline():
-    r = load("pipeline_default.json")
-    if r is None:
-        return []
+def pipeline(r):
     st, ev, sec = r["stages"], r["eval"], r["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     fam = ", ".join(f"{k} {v['psnr']:.1f} / {v['ssim']:.3f}" for k, v in tok["per_family"].items())
@@ -83,10 +80,7 @@ def sr_table(res, key="systems"):
     return out
 
 
-def table1():
-    r = load("table1.json")
-    if r is None:
-        return []
+def table1(r):
     out = [f"### Table 1 analog: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/table1.json`)",
            f"SR per family, {r['eval_episodes']} test episodes per task, mean +- std over the seeds each system has finished.", ""]
     out += sr_table(r) + ["", "Planner + oracle actor (the planner's words executed by `env.ground`):", ""]
@@ -101,10 +95,7 @@ def table1():
     return out
 
 
-def ablations():
-    r = load("ablations.json")
-    if r is None:
-        return []
+def ablations(r):
     out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`, the variants run so far)", "",
            header("run", "SR", "oracle-actor SR", "LA valid", "subgoal PSNR / SSIM", "next-state PSNR / SSIM (table 4)")]
     for k, v in r["runs"].items():
@@ -114,10 +105,7 @@ def ablations():
     return out
 
 
-def compressibility():
-    r = load("compressibility.json")
-    if r is None:
-        return []
+def compressibility(r):
     out = [f"### Compressibility, App. B.1: `{r['command']}` (`results/compressibility.json`)", "",
            header("reward", "held-out JPEG kB start -> end", "held-out dynamic reward start -> end", "closed-loop SR")]
     for k, v in r["runs"].items():
@@ -145,10 +133,7 @@ def last_stage_lr():
     return out
 
 
-def bench():
-    r = load("bench.json")
-    if r is None:
-        return []
+def bench(r):
     k, n = r["scaling_k"], r["scaling_n"]
     return [f"### Sampling efficiency and throughput: `{r['command']}` (`results/bench.json`, `results/bench.png`)",
             f"Measured on {machine(r)}, weights {r.get('weights', 'untrained')}, N = {r['n_tokens']} image positions.", "",
@@ -164,10 +149,7 @@ def bench():
             + ", ".join(f"{a} {b:.0f}" for a, b in r["train_samples_per_s"].items()) + f". Peak RSS {r['peak_rss_mb']:.0f} MB."]
 
 
-def soak():
-    r = load("soak.json")
-    if r is None:
-        return []
+def soak(r):
     return [f"### Soak: `{r['command']}` (`results/soak.json`): the quick pipeline {len(r['runs'])} times in one process",
             "Seconds " + " / ".join(f"{x['seconds']:.0f}" for x in r["runs"]) + "; RSS after each run "
             + " / ".join(f"{x['rss_mb']:.0f}" for x in r["runs"]) + f" MB (growth {r['rss_growth_mb']:+.0f} MB); "
@@ -175,7 +157,12 @@ def soak():
 
 
 def report():
-    parts = [world(), pipeline(), last_stage_lr(), table1(), ablations(), compressibility(), bench(), soak()]
+    def section(fn, name):   # a section is left out until the command that writes its file has run
+        r = load(name)
+        return fn(r) if r is not None else []
+    parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
+             section(ablations, "ablations.json"), section(compressibility, "compressibility.json"),
+             section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 
 

@@ -1,8 +1,8 @@
 """EVLP-mini tests: the world (envs.py), the method (evlp.py), the pipeline and the notebooks, at toy size."""
 import copy
 import json
-import shutil
 import os
+import shutil
 import subprocess
 import sys
 import time
@@ -615,6 +615,7 @@ def test_last_lr_sets_the_peak_of_the_last_planner_stage_only(monkeypatch):
     for stage in ("sft", "rsft", "sft_more"):
         evlp.train_planner(cfg, None, D, stage, 1)
     assert seen == [1e-3, 1e-4, 1e-4]
+
 
 def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
