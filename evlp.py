@@ -97,6 +97,10 @@ class Config:
     policy_steps: int = 600         # policy training steps
     policy_width: int = 16          # policy conv channels
     goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
+    # DAgger (Ross et al. 2011; not in the paper): the oracle relabels the states the system itself reaches
+    dagger_rounds: int = 0          # rounds after the policy stage: roll out, relabel, fine-tune planner + policy
+    dagger_episodes: int = 50       # rollouts per task per round on train seeds (0 = the same fine-tuning, no new data)
+    dagger_steps: int = 400         # planner SFT steps per round on demos + relabelled states (policy: as many)
     # evaluation
     eval_episodes: int = 50         # closed-loop test episodes per task (odd seeds from 10001)
 
@@ -815,7 +819,7 @@ def to_tensors(demos):
             "act_in": torch.cat([torch.full((len(act), 1), VOCAB.bos), act[:, :-1]], 1),
             "instr": _encode_texts(demos["instruction"], L_INSTR),
             "caption": _encode_texts(demos["caption"], L_CAPTION, truncate=True),
-            "pick": torch.from_numpy(demos["pick"]), "place": torch.from_numpy(demos["place"]),
+            "pick": torch.from_numpy(demos["pick"]).float(), "place": torch.from_numpy(demos["place"]).float(),
             "task": np.asarray(demos["task"]), "episode": np.asarray(demos["episode"])}
 
 
@@ -1028,7 +1032,7 @@ def add_image_targets(D, tok, cfg):
 def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
     """One planner stage: 'pretrain' (IDM + FDM, Sec. 2.2), 'sft' (Eq. 3), 'rsft' (Eq. 5) or 'sft_more'
     (SFT for the RSFT stage's steps: the no-RL control). `probe()` (a held-out score) is logged 9 times."""
-    seed = cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4, "sft_more": 4}[stage]
+    seed = cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4, "sft_more": 4}.get(stage, 6 + len(D["x_t"]))
     draw = _sampler(len(D["x_t"]), cfg.batch, seed)
     rewards, curve, every = [], [], max(1, steps // 8)
 
@@ -1043,12 +1047,12 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
             if cfg.fdm and cfg.generate:
                 loss = loss + fdm_loss(model, b)
             return loss
-        if stage in ("sft", "sft_more"):
+        if stage in ("sft", "sft_more", "dagger"):
             return sft_loss(model, b)[0]
         loss, r = rsft_loss(model, b, reward_fn, cfg)
         rewards.append(float(r.mean()))
         return loss
-    lr = cfg.last_lr if stage in ("rsft", "sft_more") and cfg.last_lr > 0 else cfg.lr
+    lr = cfg.last_lr if stage in ("rsft", "sft_more", "dagger") and cfg.last_lr > 0 else cfg.lr
     trace = _loop(model, steps, lr, stage, step, cfg)
     if probe is not None:
         curve.append((steps, probe()))
@@ -1121,10 +1125,11 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     return out
 
 
-def train_policy(cfg, mode, D, V):
-    pol = Policy(cfg, mode).to(cfg.device)
-    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5)
-    trace = _loop(pol, cfg.policy_steps, 2e-3, f"policy-{mode}",
+def train_policy(cfg, mode, D, V, pol=None, steps=None):
+    """Train a fresh policy, or fine-tune `pol` for `steps` (DAgger rounds)."""
+    pol = Policy(cfg, mode).to(cfg.device) if pol is None else pol.train()
+    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + len(D["x_t"]))
+    trace = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
                   lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
     return pol, {"loss": trace[-20:], **policy_metrics(pol, V, cfg)}
 
@@ -1174,9 +1179,11 @@ class System:
         return texts, subgoals, pick.cpu().numpy(), place.cpu().numpy()
 
 
-def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
+def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=None):
     """Closed loop on held-out test seeds (odd, from 10001): act, step, until success or max_steps.
-    Runs all episodes of a task as one batch. Ungroundable text counts as a failed step and goes on."""
+    Runs all episodes of a task as one batch. Ungroundable text counts as a failed step and goes on.
+    `record` (a dict of lists with envs.collect's keys) receives, for every state the system reaches, the
+    oracle's step from it and the frame that step would give (DAgger's relabelling; use train seeds)."""
     tasks = list(envs.TASKS) if tasks is None else tasks
     per_task = {}
     for task in tqdm(tasks, desc=f"eval {system.name}", disable=not progress, leave=False):
@@ -1188,10 +1195,15 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True):
             texts, subgoals, picks, places = system.act(np.stack([obs[i] for i in live]), [es[i].instruction for i in live])
             for n, i in enumerate(live):
                 e = es[i]
+                expert = e.oracle_step()
                 if texts is not None:
                     stats["valid"].append(texts[n] in e.valid_actions())
-                    expert = e.oracle_step()
                     stats["exact"].append(expert is not None and texts[n] == expert[0])
+                if record is not None and expert is not None:
+                    x_next = copy.deepcopy(e).step(np.array([*expert[1], *expert[2]], np.float32))[0]["image"]
+                    for k, v in zip(record, (task, e.instruction, obs[i], expert[0], x_next, expert[1], expert[2],
+                                             i, e.steps, e.describe())):
+                        record[k].append(v)
                 if picks is None:
                     try:
                         g = e.ground(texts[n])
@@ -1313,6 +1325,27 @@ def pipeline(cfg, progress=True, until=None):
 
     system = System(cfg.name, cfg, tok, model if mode != "instruction" else None, pol,
                     text=cfg.plan_text, image=cfg.generate)
+    for r in range(cfg.dagger_rounds):   # DAgger: train on demos + the oracle's steps from the system's own states
+        path = os.path.join(run, f"dagger{r}.npz")
+        if rank == 0 and not os.path.exists(path):
+            rows = {k: [] for k in envs.collect([], 0)}
+            if cfg.dagger_episodes > 0:
+                timed(f"dagger{r}_rollout", lambda: evaluate(system, episodes=cfg.dagger_episodes, seed=0,
+                                                             progress=progress, record=rows))
+            envs.save_npz(path, {k: np.array(v) for k, v in rows.items()})
+        _barrier()
+        new = envs.load_npz(path)
+        if len(new["x_t"]):
+            new = add_image_targets(to_tensors(new), tok, cfg)
+            D = {k: (torch.cat if torch.is_tensor(v) else np.concatenate)([v, new[k]]) for k, v in D.items()}
+        model.train()
+        stage(f"planner_dagger{r}", "planner", {"planner": model},
+              lambda: {**train_planner(cfg, model, D, "dagger", cfg.dagger_steps), "rows": len(D["x_t"]),
+                       **planner_metrics(model.eval(), tok, V, cfg)})
+        model.eval()
+        stage(f"policy_dagger{r}", "policy", {"policy": pol},
+              lambda: train_policy(cfg, mode, D, V, pol, cfg.dagger_steps)[1])
+        pol.eval()
     if rank > 0:
         return metrics, (tok, sem, model, pol)
     if "eval" not in metrics or metrics["eval"].get("episodes") != cfg.eval_episodes:
