@@ -1264,9 +1264,12 @@ def pipeline(cfg, progress=True, until=None):
         timers[name] = time.perf_counter() - t0   # the latest run of the stage: what a fresh run costs
         return out
 
+    used = []   # the stages whose weights this call's system is made of
+
     def stage(name, kind, modules, train):
         """Load runs/<name>/<stage>.pt if it exists, else train and save it."""
         path = os.path.join(run, f"{name}.pt")
+        used.append(name)
         if os.path.exists(path):
             metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
             return
@@ -1329,9 +1332,10 @@ def pipeline(cfg, progress=True, until=None):
         path = os.path.join(run, f"dagger{r}.npz")
         if rank == 0 and not os.path.exists(path):
             rows = {k: [] for k in envs.collect([], 0)}
-            if cfg.dagger_episodes > 0:
-                timed(f"dagger{r}_rollout", lambda: evaluate(system, episodes=cfg.dagger_episodes, seed=0,
-                                                             progress=progress, record=rows))
+            if cfg.dagger_episodes > 0:   # the rollouts' SR on train seeds is logged: a learning curve over rounds
+                ev = timed(f"dagger{r}_rollout", lambda: evaluate(system, episodes=cfg.dagger_episodes, seed=0,
+                                                                  progress=progress, record=rows))
+                metrics.setdefault("dagger_rollouts", {})[str(r)] = {k: ev[k] for k in ("sr_mean", "sr_family", "valid")}
             envs.save_npz(path, {k: np.array(v) for k, v in rows.items()})
         _barrier()
         new = envs.load_npz(path)
@@ -1348,9 +1352,11 @@ def pipeline(cfg, progress=True, until=None):
         pol.eval()
     if rank > 0:
         return metrics, (tok, sem, model, pol)
-    if "eval" not in metrics or metrics["eval"].get("episodes") != cfg.eval_episodes:
+    after = used   # a rerun with other stages (e.g. more DAgger rounds) evaluates again
+    prev = metrics.get("eval", {})
+    if prev.get("episodes") != cfg.eval_episodes or prev.get("after", after) != after:
         metrics["eval"] = timed("eval", lambda: {**evaluate(system, episodes=cfg.eval_episodes, progress=progress),
-                                                 "episodes": cfg.eval_episodes})
+                                                 "episodes": cfg.eval_episodes, "after": after})
     metrics["config"] = asdict(cfg)
     metrics["seconds"]["total"] = sum(v for k, v in timers.items() if k != "total")
     json.dump(metrics, open(mpath, "w"), indent=1)
@@ -1539,10 +1545,15 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "A_full": dict(), "B_wo_en": dict(use_spatial=False), "C_wo_se": dict(use_semantic=False),
         "D_wo_idm": dict(idm=False), "E_wo_fdm": dict(fdm=False), "F_wo_rl": dict(rl=False), "G_rl_only": dict(sft=False),
     },
+    "dagger": {  # not in the paper: DAgger rounds after the policy, against the same fine-tuning on demos only
+        "A_full": dict(), "dagger_r2": dict(dagger_rounds=2), "control_r2": dict(dagger_rounds=2, dagger_episodes=0),
+        "dagger_r4": dict(dagger_rounds=4), "control_r4": dict(dagger_rounds=4, dagger_episodes=0),
+    },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
+    **{s: ("planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt") for s in ("dagger_r2", "control_r2", "dagger_r4", "control_r4")},
 }
 
 
@@ -1584,6 +1595,8 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             pol = next(v for k, v in m["stages"].items() if k.startswith("policy_"))
             row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
             row["seconds"] = m["seconds"]["total"]
+            if "dagger_rollouts" in m:   # train-seed SR of the system each DAgger round rolled out
+                row["dagger_rollouts"] = m["dagger_rollouts"]
             runs[key] = row
             _write_table(res, out_path)
     return _write_table(res, out_path)
@@ -1722,9 +1735,9 @@ def _device(name):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
-    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "table1", "ablations", "compressibility"])
+    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", *TABLES])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
-    ap.add_argument("--seeds", default="0,1,2", help="table1 / ablations: training seeds")
+    ap.add_argument("--seeds", default="0,1,2", help="table1 / ablations / dagger: training seeds")
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")

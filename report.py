@@ -105,6 +105,20 @@ def ablations(r):
     return out
 
 
+def dagger(r):
+    out = [f"### DAgger (not in the paper): `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/dagger.json`)",
+           "From the default run's policy stage, each round rolls the system out on 50 train-seed episodes per task, "
+           "the oracle labels every state it reaches (words, pick / place, and the frame its step gives), and planner and "
+           "policy are fine-tuned for 400 steps each on demos + all relabelled states. The control takes the same "
+           "fine-tuning steps on the demos alone (`--dagger_episodes 0`).", "",
+           header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "subgoal PSNR")]
+    for k, v in r["runs"].items():
+        out.append(row(k, *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"]),
+                       f((v.get("oracle_actor") or {}).get("sr_mean")), f"{f(v.get('valid'))} / {f(v.get('exact'))}",
+                       f(v.get("psnr"), 2)))
+    return out
+
+
 def compressibility(r):
     out = [f"### Compressibility, App. B.1: `{r['command']}` (`results/compressibility.json`)", "",
            header("reward", "held-out JPEG kB start -> end", "held-out dynamic reward start -> end", "closed-loop SR")]
@@ -161,7 +175,7 @@ def report():
         r = load(name)
         return fn(r) if r is not None else []
     parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
-             section(ablations, "ablations.json"), section(compressibility, "compressibility.json"),
+             section(ablations, "ablations.json"), section(dagger, "dagger.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 

@@ -570,6 +570,19 @@ def test_closed_loop_survives_a_garbage_planner():
     assert res["sr_mean"] == 0.0 and res["per_task"]["stack-all"]["grounding_errors"] > 0
 
 
+def test_dagger_record_relabels_reached_states_with_the_oracle_step_and_its_frame():
+    """The first state a system reaches is the reset scene, so its relabelled row is the demo's first transition
+    for that seed: same frame, the oracle's words and pick/place, and the frame that step gives."""
+    rows = {k: [] for k in envs.collect([], 0)}
+    res = evlp.evaluate(_RandomTextSystem("garbage", tiny_cfg(), actor="oracle"), tasks=["stack-all"], episodes=1,
+                        seed=0, progress=False, record=rows)
+    demo = envs.collect("stack-all", 1, seed=0)
+    assert res["per_task"]["stack-all"]["sr"] == 0.0 and len(rows["x_t"]) >= 2
+    for k in ("x_t", "x_next", "pick", "place"):
+        np.testing.assert_array_equal(np.asarray(rows[k][0]), demo[k][0])
+    assert rows["action"][0] == demo["action"][0] and rows["instruction"][0] == demo["instruction"][0]
+
+
 def test_oracle_words_executed_by_ground_solve_tasks():
     """Planner + oracle actor path: the oracle's own words, grounded by env.ground, solve the task."""
     for task in ("stack-all", "transportation"):
@@ -583,14 +596,20 @@ def test_oracle_words_executed_by_ground_solve_tasks():
 
 def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    cfg = evlp.replace(tiny_cfg(), name="t", eval_episodes=1, episodes=3)
+    cfg = evlp.replace(tiny_cfg(), name="t", eval_episodes=1, episodes=3, dagger_rounds=1, dagger_episodes=1, dagger_steps=2)
     m, _ = evlp.pipeline(cfg, progress=False)
     stages = set(m["stages"])
-    assert {"tokenizer", "semantic", "planner_pretrain", "planner_sft", "planner_rsft", "policy_multimodal"} <= stages
+    assert {"tokenizer", "semantic", "planner_pretrain", "planner_sft", "planner_rsft", "policy_multimodal",
+            "planner_dagger0", "policy_dagger0"} <= stages
+    train_rows = len(envs.split_by_episode(envs.load_npz("runs/t/demos.npz"))[0]["x_t"])
+    relabelled = len(envs.load_npz("runs/t/dagger0.npz")["x_t"])
+    assert relabelled >= len(envs.TASKS) and m["stages"]["planner_dagger0"]["rows"] == train_rows + relabelled
     assert set(m["eval"]["sr_family"]) == set(envs.FAMILIES) and 0 <= m["eval"]["sr_mean"] <= 1
     t0 = time.perf_counter()
     m2, _ = evlp.pipeline(cfg, progress=False)
     assert time.perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
+    m3, _ = evlp.pipeline(evlp.replace(cfg, dagger_rounds=2), progress=False)   # one more round: evaluated again
+    assert m3["eval"]["after"][-2:] == ["planner_dagger1", "policy_dagger1"] and "1" in m3["dagger_rollouts"]
 
 
 def test_pipeline_until_stops_after_the_named_stage_and_later_calls_resume(tmp_path, monkeypatch):
