@@ -1592,7 +1592,7 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             last = [v for k, v in m["stages"].items() if k.startswith("planner_")]
             if last and "fdm_psnr" in last[-1]:
                 row["next_state"] = {"psnr": last[-1]["fdm_psnr"], "ssim": last[-1].get("fdm_ssim")}
-            pol = next(v for k, v in m["stages"].items() if k.startswith("policy_"))
+            pol = [v for k, v in m["stages"].items() if k.startswith("policy_")][-1]   # the last (DAgger) round's
             row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
             row["seconds"] = m["seconds"]["total"]
             if "dagger_rollouts" in m:   # train-seed SR of the system each DAgger round rolled out
@@ -1738,6 +1738,7 @@ def main(argv=None):
     ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", *TABLES])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
     ap.add_argument("--seeds", default="0,1,2", help="table1 / ablations / dagger: training seeds")
+    ap.add_argument("--systems", default=None, help="table1 / ablations / dagger: only these systems (comma-separated)")
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")
@@ -1749,7 +1750,10 @@ def main(argv=None):
     if args.command == "compressibility":
         return compressibility(_config_from_args(args))
     if args.command in TABLES:
-        return run_table(args.command, _config_from_args(args), seeds=[int(s) for s in args.seeds.split(",")])
+        systems = args.systems.split(",") if args.systems else None
+        if systems and not set(systems) <= set(TABLES[args.command]):
+            ap.error(f"--systems: {args.command} has {', '.join(TABLES[args.command])}")
+        return run_table(args.command, _config_from_args(args), seeds=[int(s) for s in args.seeds.split(",")], systems=systems)
     cfg = _config_from_args(args)
     _device(cfg.device)
     t0 = time.perf_counter()

@@ -579,7 +579,7 @@ def test_dagger_record_relabels_reached_states_with_the_oracle_step_and_its_fram
     demo = envs.collect("stack-all", 1, seed=0)
     assert res["per_task"]["stack-all"]["sr"] == 0.0 and len(rows["x_t"]) >= 2
     for k in ("x_t", "x_next", "pick", "place"):
-        np.testing.assert_array_equal(np.asarray(rows[k][0]), demo[k][0])
+        np.testing.assert_array_equal(np.asarray(rows[k][0], demo[k].dtype), demo[k][0])
     assert rows["action"][0] == demo["action"][0] and rows["instruction"][0] == demo["instruction"][0]
 
 
