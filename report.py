@@ -111,11 +111,27 @@ def dagger(r):
            "the oracle labels every state it reaches (words, pick / place, and the frame its step gives), and planner and "
            "policy are fine-tuned for 400 steps each on demos + all relabelled states. The control takes the same "
            "fine-tuning steps on the demos alone (`--dagger_episodes 0`).", "",
-           header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "subgoal PSNR")]
+           header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "subgoal PSNR", "policy pick / place")]
     for k, v in r["runs"].items():
+        p = v["policy"]
         out.append(row(k, *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"]),
                        f((v.get("oracle_actor") or {}).get("sr_mean")), f"{f(v.get('valid'))} / {f(v.get('exact'))}",
-                       f(v.get("psnr"), 2)))
+                       f(v.get("psnr"), 2), f"{f(p['pick_acc'])} / {f(p['place_acc'])}"))
+    curves = {k: v["dagger_rollouts"] for k, v in r["runs"].items() if v.get("dagger_rollouts")}
+    for k, c in curves.items():
+        out += ["", f"{k}: train-seed SR of the rollouts by round (the system before that round's fine-tuning): "
+                + ", ".join(f"round {n} {f(x['sr_mean'])}" for n, x in c.items())
+                + ("." if "0" in c else "; rounds 0-1 were shared from the 2-round run, rolled out before the SR was logged.")]
+    return out
+
+
+def swap(r):
+    out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
+           "The two cross pairs of two runs' planners and policies, in the same closed loop "
+           f"({r['episodes']} test episodes per task):", "", header("pair", "planner", "policy", *FAMILIES, "SR", "LA valid")]
+    for k, v in r["pairs"].items():
+        out.append(row(k, f"`{v['planner']}`", f"`{v['policy']}`", *[f(v["sr_family"][x], 2) for x in FAMILIES],
+                       f(v["sr_mean"]), f(v["valid"])))
     return out
 
 
@@ -175,7 +191,8 @@ def report():
         r = load(name)
         return fn(r) if r is not None else []
     parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
-             section(ablations, "ablations.json"), section(dagger, "dagger.json"), section(compressibility, "compressibility.json"),
+             section(ablations, "ablations.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+             section(compressibility, "compressibility.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 
