@@ -1342,11 +1342,11 @@ def pipeline(cfg, progress=True, until=None):
         if len(new["x_t"]):
             new = add_image_targets(to_tensors(new), tok, cfg)
             D = {k: (torch.cat if torch.is_tensor(v) else np.concatenate)([v, new[k]]) for k, v in D.items()}
-        model.train()
-        stage(f"planner_dagger{r}", "planner", {"planner": model},
-              lambda: {**train_planner(cfg, model, D, "dagger", cfg.dagger_steps), "rows": len(D["x_t"]),
-                       **planner_metrics(model.eval(), tok, V, cfg)})
-        model.eval()
+        if planner:
+            stage(f"planner_dagger{r}", "planner", {"planner": model.train()},
+                  lambda: {**train_planner(cfg, model, D, "dagger", cfg.dagger_steps), "rows": len(D["x_t"]),
+                           **planner_metrics(model.eval(), tok, V, cfg)})
+            model.eval()
         stage(f"policy_dagger{r}", "policy", {"policy": pol},
               lambda: train_policy(cfg, mode, D, V, pol, cfg.dagger_steps)[1])
         pol.eval()
