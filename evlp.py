@@ -1032,6 +1032,7 @@ def add_image_targets(D, tok, cfg):
 def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
     """One planner stage: 'pretrain' (IDM + FDM, Sec. 2.2), 'sft' (Eq. 3), 'rsft' (Eq. 5) or 'sft_more'
     (SFT for the RSFT stage's steps: the no-RL control). `probe()` (a held-out score) is logged 9 times."""
+    # a DAgger round's seed follows the (growing) data size, so each round draws other batches
     seed = cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4, "sft_more": 4}.get(stage, 6 + len(D["x_t"]))
     draw = _sampler(len(D["x_t"]), cfg.batch, seed)
     rewards, curve, every = [], [], max(1, steps // 8)
@@ -1127,8 +1128,9 @@ def planner_metrics(model, tok, V, cfg, reward=True):
 
 def train_policy(cfg, mode, D, V, pol=None, steps=None):
     """Train a fresh policy, or fine-tune `pol` for `steps` (DAgger rounds)."""
-    pol = Policy(cfg, mode).to(cfg.device) if pol is None else pol.train()
-    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + len(D["x_t"]))
+    fresh = pol is None
+    pol = Policy(cfg, mode).to(cfg.device) if fresh else pol.train()
+    draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + (0 if fresh else len(D["x_t"])))   # each round: new batches
     trace = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
                   lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
     return pol, {"loss": trace[-20:], **policy_metrics(pol, V, cfg)}
@@ -1195,7 +1197,7 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
             texts, subgoals, picks, places = system.act(np.stack([obs[i] for i in live]), [es[i].instruction for i in live])
             for n, i in enumerate(live):
                 e = es[i]
-                expert = e.oracle_step()
+                expert = e.oracle_step() if texts is not None or record is not None else None
                 if texts is not None:
                     stats["valid"].append(texts[n] in e.valid_actions())
                     stats["exact"].append(expert is not None and texts[n] == expert[0])
@@ -1352,11 +1354,10 @@ def pipeline(cfg, progress=True, until=None):
         pol.eval()
     if rank > 0:
         return metrics, (tok, sem, model, pol)
-    after = used   # a rerun with other stages (e.g. more DAgger rounds) evaluates again
-    prev = metrics.get("eval", {})
-    if prev.get("episodes") != cfg.eval_episodes or prev.get("after", after) != after:
+    prev = metrics.get("eval", {})   # a rerun with other stages (e.g. more DAgger rounds) evaluates again
+    if prev.get("episodes") != cfg.eval_episodes or prev.get("after", used) != used:
         metrics["eval"] = timed("eval", lambda: {**evaluate(system, episodes=cfg.eval_episodes, progress=progress),
-                                                 "episodes": cfg.eval_episodes, "after": after})
+                                                 "episodes": cfg.eval_episodes, "after": used})
     metrics["config"] = asdict(cfg)
     metrics["seconds"]["total"] = sum(v for k, v in timers.items() if k != "total")
     json.dump(metrics, open(mpath, "w"), indent=1)
