@@ -1550,12 +1550,19 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "A_full": dict(), "dagger_r2": dict(dagger_rounds=2), "control_r2": dict(dagger_rounds=2, dagger_episodes=0),
         "dagger_r4": dict(dagger_rounds=4), "control_r4": dict(dagger_rounds=4, dagger_episodes=0),
     },
+    "budget": {  # not in the paper: RSFT vs SFT when SFT trains 2x and the policy 3x the default's steps
+        "A_full": dict(), "long_rsft": dict(sft_steps=3600, policy_steps=1800),
+        "long_sft": dict(sft_steps=3600, policy_steps=1800, rl=False),
+    },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
     **{s: ("planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt") for s in ("dagger_r2", "control_r2", "dagger_r4", "control_r4")},
+    "long_rsft": ("planner_pretrain.pt",),   # "system/file": from that system's run of the same table and seed
+    "long_sft": ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt"),
 }
+POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 
 
 def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
@@ -1582,8 +1589,12 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             elif system != ref:   # the reference's stages, from its own run or any run with its config
                 ref_cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{ref}", **spec[ref])
                 src = ref_cfg.name if os.path.isdir(os.path.join("runs", ref_cfg.name)) else _run_with_config(ref_cfg)
+                same_policy = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in POLICY_FIELDS)
                 _share(src or ref_cfg.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt",
-                                                       "policy_multimodal.pt", *SHARES.get(system, ())])
+                                                       *["policy_multimodal.pt"] * same_policy,
+                                                       *[f for f in SHARES.get(system, ()) if "/" not in f]])
+                for other, f in (f.split("/") for f in SHARES.get(system, ()) if "/" in f):
+                    _share(f"{table}_s{seed}_{other}", cfg.name, [f])
             m, (tok, _, planner, _) = pipeline(cfg)
             row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
             if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
