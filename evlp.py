@@ -1425,6 +1425,9 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
                 _, ids = m.plan(x, instr, k=k, greedy=False, text=False)
                 tok.decode(targets_to_ids(ids[0], cfg))
             out[f"{name}_{k}_s"] = _time(run, repeat=3 if name == "onepass" else 1)
+    for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
+        ids = one.plan(x, instr, k=k, greedy=False, text=False)[1]
+        out[f"decode_{k}_s"] = _time(lambda: tok.decode(targets_to_ids(ids[0], cfg)), repeat=3)
     return out
 
 
@@ -1460,6 +1463,7 @@ def bench(quick_mode=False, out_path=None):
     res.update(sampling_times(cfg, tok, sem, (1, 8), weights))
     res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
     res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]
+    res["ar_over_onepass_8_before_decoding"] = (res["ar_8_s"] - res["decode_8_s"]) / (res["onepass_8_s"] - res["decode_8_s"])
     # scaling with K (one-pass; AR at K = 1, 8 above) and with N (group size changes the positions)
     ks = (1, 4, 16, 64) if not quick_mode else (1, 8)
     kt = sampling_times(cfg, tok, sem, ks)
@@ -1512,6 +1516,8 @@ def print_bench(res):
         print(f"{m:10s} {res[f'{m}_1_s']:9.4f} {res[f'{m}_8_s']:9.4f}")
     print(f"one-pass 8/1 = {res['onepass_8_over_1']:.2f}x (target <= 1.3; paper 1.18x)   "
           f"AR/one-pass at K=8 = {res['ar_over_onepass_8']:.1f}x (target >= 20; paper 328x)")
+    print(f"decoding 8 images {res['decode_8_s']:.4f} s, paid by both; before decoding AR/one-pass = "
+          f"{res['ar_over_onepass_8_before_decoding']:.1f}x")
     print(f"reward {res['reward_ms']:.3f} ms/triple | env {res['env_env_steps_per_s']:.0f} steps/s | "
           f"collect {res['env_collect_episodes_per_s']:.0f} episodes/s | peak RSS {res['peak_rss_mb']:.0f} MB")
     print("training samples/s: " + ", ".join(f"{k} {v:.0f}" for k, v in res["train_samples_per_s"].items()))
@@ -1589,12 +1595,8 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             elif system != ref:   # the reference's stages, from its own run or any run with its config
                 ref_cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{ref}", **spec[ref])
                 src = ref_cfg.name if os.path.isdir(os.path.join("runs", ref_cfg.name)) else _run_with_config(ref_cfg)
-                same_policy = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in POLICY_FIELDS)
-                _share(src or ref_cfg.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt",
-                                                       *["policy_multimodal.pt"] * same_policy,
-                                                       *[f for f in SHARES.get(system, ()) if "/" not in f]])
-                for other, f in (f.split("/") for f in SHARES.get(system, ()) if "/" in f):
-                    _share(f"{table}_s{seed}_{other}", cfg.name, [f])
+                for run, f in shared_stages(table, system, cfg, ref_cfg, src or ref_cfg.name):
+                    _share(run, cfg.name, [f])
             m, (tok, _, planner, _) = pipeline(cfg)
             row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
             if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
@@ -1612,6 +1614,14 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             runs[key] = row
             _write_table(res, out_path)
     return _write_table(res, out_path)
+
+
+def shared_stages(table, system, cfg, ref_cfg, ref_run):
+    """(run, file) pairs a table's system starts from: the reference's data, tokenizer and semantic encoder,
+    its policy when every field a policy depends on matches, and the stages SHARES names."""
+    same_policy = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in POLICY_FIELDS)
+    files = ["demos.npz", "tokenizer.pt", "semantic.pt", *["policy_multimodal.pt"] * same_policy, *SHARES.get(system, ())]
+    return [(f"{table}_s{cfg.seed}_{f.split('/')[0]}", f.split("/")[1]) if "/" in f else (ref_run, f) for f in files]
 
 
 def _run_with_config(cfg):

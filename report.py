@@ -105,18 +105,31 @@ def ablations(r):
     return out
 
 
-def dagger(r):
-    out = [f"### DAgger (not in the paper): `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/dagger.json`)",
-           "From the default run's policy stage, each round rolls the system out on 50 train-seed episodes per task, "
-           "the oracle labels every state it reaches (words, pick / place, and the frame its step gives), and planner and "
-           "policy are fine-tuned for 400 steps each on demos + all relabelled states. The control takes the same "
-           "fine-tuning steps on the demos alone (`--dagger_episodes 0`).", "",
-           header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "subgoal PSNR", "policy pick / place")]
+def runs_table(r, title, intro):
+    """One row per run of a single-seed table: SR per family, the words alone, LA, subgoals, the policy."""
+    out = [f"### {title}: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/{r['command'].split()[-1]}.json`)",
+           intro, "", header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "subgoal PSNR", "policy pick / place")]
     for k, v in r["runs"].items():
         p = v["policy"]
         out.append(row(k, *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"]),
                        f((v.get("oracle_actor") or {}).get("sr_mean")), f"{f(v.get('valid'))} / {f(v.get('exact'))}",
                        f(v.get("psnr"), 2), f"{f(p['pick_acc'])} / {f(p['place_acc'])}"))
+    return out
+
+
+def budget(r):
+    return runs_table(r, "Training budget (not in the paper)",
+                      "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
+                      "then 200 steps of RSFT (`long_rsft`) or of more SFT (`long_sft`, the no-RL control); "
+                      "demos, tokenizer, semantic encoder and pretraining are the default run's.")
+
+
+def dagger(r):
+    out = runs_table(r, "DAgger (not in the paper)",
+                     "From the default run's policy stage, each round rolls the system out on 50 train-seed episodes per task, "
+                     "the oracle labels every state it reaches (words, pick / place, and the frame its step gives), and planner and "
+                     "policy are fine-tuned for 400 steps each on demos + all relabelled states. The control takes the same "
+                     "fine-tuning steps on the demos alone (`--dagger_episodes 0`).")
     curves = {k: v["dagger_rollouts"] for k, v in r["runs"].items() if v.get("dagger_rollouts")}
     for k, c in curves.items():
         out += ["", f"{k}: train-seed SR of the rollouts by round (the system before that round's fine-tuning): "
@@ -172,7 +185,8 @@ def bench(r):
             row("EVLP-AR (KV cache)", f(r["ar_1_s"], 4), f(r["ar_8_s"], 4)),
             row("paper table 6 (1.5B, GPU)", "one-pass 0.11, AR 5.33", "one-pass 0.13, AR 42.64"), "",
             f"One-pass 8/1 = {r['onepass_8_over_1']:.2f}x (target <= 1.3). AR / one-pass at K = 8: {r['ar_over_onepass_8']:.1f}x "
-            "(target >= 20). AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
+            "(target >= 20)" + (f"; both include decoding the 8 images ({r['decode_8_s'] * 1000:.1f} ms), without which it is "
+                                f"{r['ar_over_onepass_8_before_decoding']:.1f}x" if "decode_8_s" in r else "") + ". AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
             + "; over K at N = 64: " + ", ".join(f"K={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in k.items())
             + f". Dynamic reward {r['reward_ms']:.2f} ms per triple (target <= 1). World {r['env_env_steps_per_s']:.0f} pick-place "
             f"steps/s with rendering, {r['env_collect_episodes_per_s']:.0f} demo episodes/s. Training samples/s: "
@@ -191,7 +205,7 @@ def report():
         r = load(name)
         return fn(r) if r is not None else []
     parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
-             section(ablations, "ablations.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+             section(ablations, "ablations.json"), section(budget, "budget.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)

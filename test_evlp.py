@@ -651,6 +651,18 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
+def test_tables_share_a_policy_only_when_it_would_train_identically():
+    base = evlp.Config()
+    share = lambda table, system: evlp.shared_stages(table, system, evlp.replace(base, **evlp.TABLES[table][system]), base, "ref")
+    assert ("ref", "policy_multimodal.pt") in share("table1", "evlp_sft")
+    assert ("ref", "planner_sft.pt") in share("table1", "evlp_sft")
+    long_rsft = share("budget", "long_rsft")   # trains its policy 3x longer: it must not load the reference's
+    assert ("ref", "policy_multimodal.pt") not in long_rsft and ("ref", "planner_pretrain.pt") in long_rsft
+    long_sft = share("budget", "long_sft")     # the no-RL control takes its SFT stage and policy from long_rsft
+    assert ("budget_s0_long_rsft", "planner_sft.pt") in long_sft and ("budget_s0_long_rsft", "policy_multimodal.pt") in long_sft
+    assert ("ref", "policy_multimodal.pt") not in long_sft
+
+
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
     """torchrun + DDP (gloo): each rank draws its own batches (seed + 1000 * rank), so the ranks' weights
     stay bit-identical only if the gradients really are averaged; the pipeline records every rank's digest."""
