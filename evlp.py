@@ -1559,6 +1559,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
     "budget": {  # not in the paper: RSFT vs SFT when SFT trains 2x and the policy 3x the default's steps
         "A_full": dict(), "long_rsft": dict(sft_steps=3600, policy_steps=1800),
         "long_sft": dict(sft_steps=3600, policy_steps=1800, rl=False),
+        "long_no_last": dict(sft_steps=3600, policy_steps=1800, rsft_steps=0),   # the SFT checkpoint itself
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -1566,7 +1567,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
     **{s: ("planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt") for s in ("dagger_r2", "control_r2", "dagger_r4", "control_r4")},
     "long_rsft": ("planner_pretrain.pt",),   # "system/file": from that system's run of the same table and seed
-    "long_sft": ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt"),
+    **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 
