@@ -1560,6 +1560,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "A_full": dict(), "long_rsft": dict(sft_steps=3600, policy_steps=1800),
         "long_sft": dict(sft_steps=3600, policy_steps=1800, rl=False),
         "long_no_last": dict(sft_steps=3600, policy_steps=1800, rsft_steps=0),   # the SFT checkpoint itself
+        "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically

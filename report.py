@@ -120,7 +120,7 @@ def runs_table(r, title, intro):
 def budget(r):
     return runs_table(r, "Training budget (not in the paper)",
                       "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
-                      "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`); "
+                      "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), and the language planner (w/o Gen, table 5) at the same budget (`long_lang`); "
                       "demos, tokenizer, semantic encoder and pretraining are the default run's.")
 
 
