@@ -25,6 +25,7 @@ import math
 import os
 import platform
 import shutil
+import sys
 import time
 from dataclasses import asdict, dataclass, fields, replace
 
@@ -1761,8 +1762,8 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
     ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", *TABLES])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
-    ap.add_argument("--seeds", default="0,1,2", help="table1 / ablations / dagger: training seeds")
-    ap.add_argument("--systems", default=None, help="table1 / ablations / dagger: only these systems (comma-separated)")
+    ap.add_argument("--seeds", default="0,1,2", help=f"table commands ({', '.join(TABLES)}): training seeds")
+    ap.add_argument("--systems", default=None, help="table commands: only these systems (comma-separated)")
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")
@@ -1788,7 +1789,8 @@ def main(argv=None):
             return metrics
     print_sr_table(metrics)
     os.makedirs("results", exist_ok=True)
-    summary = {"command": "python evlp.py" + (" --quick" if args.quick else ""), "machine": machine(), "config": asdict(cfg),
+    command = " ".join(["python evlp.py", *(sys.argv[1:] if argv is None else argv)])   # the flags that made this run
+    summary = {"command": command, "machine": machine(), "config": asdict(cfg),
                "seconds": metrics["seconds"], "eval": {k: v for k, v in metrics["eval"].items() if k != "per_task"},
                "sr_per_task": {t: v["sr"] for t, v in metrics["eval"]["per_task"].items()},
                "stages": {k: {m: v for m, v in st.items() if not isinstance(v, list)} for k, st in metrics["stages"].items()}}
