@@ -121,7 +121,8 @@ def budget(r):
     return runs_table(r, "Training budget (not in the paper)",
                       "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
                       "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), and the language planner (w/o Gen, table 5) at the same budget (`long_lang`); "
-                      "demos, tokenizer, semantic encoder and pretraining are the default run's.")
+                      "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
+                      "(`long_lang` trains its own IDM-only pretraining, SFT and language policy).")
 
 
 def dagger(r):

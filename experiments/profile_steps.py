@@ -68,7 +68,7 @@ def main():
     res["sft_step_s"], res["sft_top_ops"] = seconds(sft_step), top_ops(sft_step)
 
     # one layer's attention at the SFT step's shapes, forward + backward
-    emb, kinds, valid = model.context([b["x_t"]], evlp._task(cfg.batch, "<plan>", "cpu"), b["instr"], b["act_in"])
+    _, kinds, valid = model.context([b["x_t"]], evlp._task(cfg.batch, "<plan>", "cpu"), b["instr"], b["act_in"])
     kinds = kinds + [99] * cfg.n_pos
     valid = torch.cat([valid, torch.ones(cfg.batch, cfg.n_pos, dtype=torch.bool)], 1)
     mask = evlp.block_mask(kinds, valid)
