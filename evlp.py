@@ -835,6 +835,19 @@ def batch_of(D, idx, device="cpu"):
 def _family_of(tasks):
     return np.array([envs.TASKS[t].family for t in tasks])
 
+
+def heldout_batch(V, n, device="cpu"):
+    """n held-out transitions spread evenly over V. V is in task order (envs.collect), so its first n rows
+    would hold only the first tasks (before 2026-12-15 every held-out planner / policy metric was stacking only)."""
+    idx = torch.linspace(0, len(V["x_t"]) - 1, min(n, len(V["x_t"]))).round().long()
+    return batch_of(V, idx, device)
+
+
+def per_family(hits, tasks):
+    """Mean of a per-row 0/1 list by family (which families the planner's words fail on)."""
+    hits, fam = np.asarray(hits, float), _family_of(tasks)
+    return {f: float(hits[fam == f].mean()) for f in envs.FAMILIES if (fam == f).any()}
+
 # ----------------------------------------------------------------------------- checkpoints
 
 
@@ -1062,12 +1075,12 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
 
 
 @torch.no_grad()
-def heldout_reward(model, tok, V, cfg, n=64):
-    """Greedy subgoals for the first n held-out transitions: mean dynamic reward (Fig. 6's y-axis) and
+def heldout_reward(model, tok, V, cfg, n=128):
+    """Greedy subgoals for n held-out transitions (all tasks): mean dynamic reward (Fig. 6's y-axis) and
     JPEG size in kB (App. B.1)."""
     was = model.training
     model.eval()
-    b = batch_of(V, torch.arange(min(n, len(V["x_t"]))), cfg.device)
+    b = heldout_batch(V, n, cfg.device)
     _, ids = model.plan(b["x_t"], b["instr"], text=cfg.plan_text, image=True)
     gen, x_t, x_n = (to_u8(t) for t in (tok.decode(targets_to_ids(ids[:, 0], cfg)), b["x_t"], b["x_next"]))
     model.train(was)
@@ -1098,9 +1111,9 @@ def make_reward_fn(tok, cfg):
 def planner_metrics(model, tok, V, cfg, reward=True):
     """Held-out: action exact match (IDM and plan), subgoal PSNR / SSIM / dynamic reward, FDM vs copy-x_t."""
     model.eval()
-    n = min(len(V["x_t"]), 256)
-    b = batch_of(V, torch.arange(n), cfg.device)
-    out = {}
+    b = heldout_batch(V, 256, cfg.device)
+    n = len(b["x_t"])
+    out = {"heldout_tasks": len(set(b["task"]))}
     x_t, x_n = to_u8(b["x_t"]), to_u8(b["x_next"])
     truth = [VOCAB.decode(a) for a in b["act"].tolist()]
     if cfg.idm:
@@ -1117,7 +1130,8 @@ def planner_metrics(model, tok, V, cfg, reward=True):
         out["fdm_token_acc"] = float((img.argmax(-1) == b["tgt_next"]).float().mean())
     act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=cfg.plan_text, image=cfg.generate)
     if act is not None:
-        out["plan_exact"] = float(np.mean([VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)]))
+        hits = [VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)]
+        out["plan_exact"], out["plan_exact_family"] = float(np.mean(hits)), per_family(hits, b["task"])
     if ids is not None:
         gen = to_u8(tok.decode(targets_to_ids(ids[:, 0], cfg)))
         out["subgoal_psnr"], out["subgoal_ssim"] = float(psnr(gen, x_n).mean()), float(ssim(gen, x_n).mean())
@@ -1127,24 +1141,24 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     return out
 
 
-def train_policy(cfg, mode, D, V, pol=None, steps=None):
+def train_policy(cfg, mode, D, pol=None, steps=None):
     """Train a fresh policy, or fine-tune `pol` for `steps` (DAgger rounds)."""
     fresh = pol is None
     pol = Policy(cfg, mode).to(cfg.device) if fresh else pol.train()
     draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + (0 if fresh else len(D["x_t"])))   # each round: new batches
     trace = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
                   lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
-    return pol, {"loss": trace[-20:], **policy_metrics(pol, V, cfg)}
+    return pol, {"loss": trace[-20:]}
 
 
 @torch.no_grad()
 def policy_metrics(pol, V, cfg):
     """Held-out single-step accuracy: pick within 0.03 of the expert pick, place within 0.05 of it."""
-    n = min(len(V["x_t"]), 512)
-    b = batch_of(V, torch.arange(n), cfg.device)
+    b = heldout_batch(V, 512, cfg.device)
     pick, place = pol.act(b["x_t"], b["x_next"], b["instr"] if pol.mode == "instruction" else b["act"])
-    return {"pick_acc": float(((pick - b["pick"]).norm(dim=-1) < 0.03).float().mean()),
-            "place_acc": float(((place - b["place"]).norm(dim=-1) < 0.05).float().mean())}
+    pick_ok, place_ok = (pick - b["pick"]).norm(dim=-1) < 0.03, (place - b["place"]).norm(dim=-1) < 0.05
+    return {"heldout_tasks": len(set(b["task"])), "pick_acc": float(pick_ok.float().mean()),
+            "place_acc": float(place_ok.float().mean()), "place_acc_family": per_family(place_ok.cpu(), b["task"])}
 
 # ----------------------------------------------------------------------------- closed-loop evaluation (Sec. 3)
 
@@ -1269,14 +1283,19 @@ def pipeline(cfg, progress=True, until=None):
 
     used = []   # the stages whose weights this call's system is made of
 
-    def stage(name, kind, modules, train):
-        """Load runs/<name>/<stage>.pt if it exists, else train and save it."""
+    def stage(name, kind, modules, train, measure=None):
+        """Load runs/<name>/<stage>.pt if it exists, else train and save it. `measure()` gives the held-out
+        metrics; a loaded stage measured on the old first-rows subset (no "heldout_tasks") is measured again."""
         path = os.path.join(run, f"{name}.pt")
         used.append(name)
         if os.path.exists(path):
-            metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
+            m = metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
+            if measure is not None and "heldout_tasks" not in m and rank == 0:
+                m.update(measure())
+                save_ckpt(path, modules, cfg, m)
+                json.dump(metrics, open(mpath, "w"), indent=1)
             return
-        m = timed(name, train)
+        m = timed(name, lambda: {**train(), **(measure() if measure else {})})
         metrics["stages"][name] = m
         if dist_world() > 1:   # every rank must hold the same weights after a DDP stage
             metrics.setdefault("ddp", {"world_size": dist_world(), "digests": {}})["digests"][name] = _rank_digests(modules)
@@ -1315,7 +1334,8 @@ def pipeline(cfg, progress=True, until=None):
         probe = (lambda: heldout_reward(model, tok, V, cfg)) if name in ("rsft", "sft_more") and cfg.generate else None
         if on and steps > 0:
             stage(f"planner_{name}", "planner", {"planner": model},
-                  lambda: {**train_planner(cfg, model, D, name, steps, reward_fn, probe), **planner_metrics(model, tok, V, cfg)})
+                  lambda: train_planner(cfg, model, D, name, steps, reward_fn, probe),
+                  lambda: planner_metrics(model.eval(), tok, V, cfg))
         if until == f"planner_{name}":
             return metrics, (tok, sem, model.eval(), None)
     model.eval()
@@ -1324,7 +1344,8 @@ def pipeline(cfg, progress=True, until=None):
 
     mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
     pol = Policy(cfg, mode).to(cfg.device)
-    stage(f"policy_{mode}", "policy", {"policy": pol}, lambda: _train_into(pol, train_policy(cfg, mode, D, V)))
+    stage(f"policy_{mode}", "policy", {"policy": pol}, lambda: _train_into(pol, train_policy(cfg, mode, D)),
+          lambda: policy_metrics(pol.eval(), V, cfg))
     pol.eval()
     if until == "policy":
         return metrics, (tok, sem, model, pol)
@@ -1347,11 +1368,11 @@ def pipeline(cfg, progress=True, until=None):
             D = {k: (torch.cat if torch.is_tensor(v) else np.concatenate)([v, new[k]]) for k, v in D.items()}
         if planner:
             stage(f"planner_dagger{r}", "planner", {"planner": model.train()},
-                  lambda: {**train_planner(cfg, model, D, "dagger", cfg.dagger_steps), "rows": len(D["x_t"]),
-                           **planner_metrics(model.eval(), tok, V, cfg)})
+                  lambda: {**train_planner(cfg, model, D, "dagger", cfg.dagger_steps), "rows": len(D["x_t"])},
+                  lambda: planner_metrics(model.eval(), tok, V, cfg))
             model.eval()
         stage(f"policy_dagger{r}", "policy", {"policy": pol},
-              lambda: train_policy(cfg, mode, D, V, pol, cfg.dagger_steps)[1])
+              lambda: train_policy(cfg, mode, D, pol, cfg.dagger_steps)[1], lambda: policy_metrics(pol.eval(), V, cfg))
         pol.eval()
     if rank > 0:
         return metrics, (tok, sem, model, pol)

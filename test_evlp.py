@@ -605,11 +605,26 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     relabelled = len(envs.load_npz("runs/t/dagger0.npz")["x_t"])
     assert relabelled >= len(envs.TASKS) and m["stages"]["planner_dagger0"]["rows"] == train_rows + relabelled
     assert set(m["eval"]["sr_family"]) == set(envs.FAMILIES) and 0 <= m["eval"]["sr_mean"] <= 1
+    held_tasks = len(set(envs.split_by_episode(envs.load_npz("runs/t/demos.npz"))[1]["task"]))
+    assert m["stages"]["planner_sft"]["heldout_tasks"] == m["stages"]["policy_multimodal"]["heldout_tasks"] == held_tasks
+    ck = torch.load("runs/t/planner_sft.pt", weights_only=True)   # metrics from before the fix: measured again
+    del ck["metrics"]["heldout_tasks"], ck["metrics"]["plan_exact_family"]
+    torch.save(ck, "runs/t/planner_sft.pt")
     t0 = time.perf_counter()
     m2, _ = evlp.pipeline(cfg, progress=False)
     assert time.perf_counter() - t0 < m["seconds"]["total"] and m2["eval"] == m["eval"]
+    assert m2["stages"]["planner_sft"]["plan_exact_family"] == m["stages"]["planner_sft"]["plan_exact_family"]
     m3, _ = evlp.pipeline(evlp.replace(cfg, dagger_rounds=2), progress=False)   # one more round: evaluated again
     assert m3["eval"]["after"][-2:] == ["planner_dagger1", "policy_dagger1"] and "1" in m3["dagger_rollouts"]
+
+
+def test_heldout_metrics_spread_over_every_task_not_the_first_rows():
+    V = {"x_t": torch.zeros(200, 1), "task": np.repeat(list(envs.TASKS), 10)}   # task order, as envs.collect gives
+    b = evlp.heldout_batch(V, 40)
+    assert len(b["task"]) == 40 and set(b["task"]) == set(envs.TASKS)
+    assert len(evlp.heldout_batch(V, 500)["task"]) == 200
+    fam = evlp.per_family([1.0] * 100 + [0.0] * 100, V["task"])
+    assert fam["stacking"] == 1.0 and fam["spell"] == 0.0
 
 
 def test_pipeline_until_stops_after_the_named_stage_and_later_calls_resume(tmp_path, monkeypatch):
