@@ -1610,9 +1610,12 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
     for seed in seeds:
         for system in sorted(systems, key=lambda s: s != ref):   # the reference first: the others reuse its stages
             key = f"{system}/seed{seed}"
-            if key in runs:
-                continue
             cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{system}", **spec[system])
+            if key in runs:
+                if _measured_on_first_rows(cfg.name):   # loading its stages measures them again; SR is kept
+                    runs[key].update(_heldout_row(pipeline(cfg)[0], cfg))
+                    _write_table(res, out_path)
+                continue
             same = _run_with_config(cfg)
             if same:   # exactly this system was trained before (e.g. by `python evlp.py`): reuse it whole
                 _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
@@ -1627,17 +1630,33 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
                 ev = evaluate(System(system, cfg, tok, planner, "oracle", text=True, image=False),
                               episodes=cfg.eval_episodes)
                 row["oracle_actor"] = {"sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"]}
-            last = [v for k, v in m["stages"].items() if k.startswith("planner_")]
-            if last and "fdm_psnr" in last[-1]:
-                row["next_state"] = {"psnr": last[-1]["fdm_psnr"], "ssim": last[-1].get("fdm_ssim")}
-            pol = [v for k, v in m["stages"].items() if k.startswith("policy_")][-1]   # the last (DAgger) round's
-            row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
+            row.update(_heldout_row(m, cfg))
             row["seconds"] = m["seconds"]["total"]
             if "dagger_rollouts" in m:   # train-seed SR of the system each DAgger round rolled out
                 row["dagger_rollouts"] = m["dagger_rollouts"]
             runs[key] = row
             _write_table(res, out_path)
     return _write_table(res, out_path)
+
+
+def _heldout_row(m, cfg):
+    """A table row's held-out (V) measurements, from the last planner and policy stages of a run."""
+    row = {}
+    last = [v for k, v in m["stages"].items() if k.startswith("planner_")]
+    if last and "fdm_psnr" in last[-1]:
+        row["next_state"] = {"psnr": last[-1]["fdm_psnr"], "ssim": last[-1].get("fdm_ssim")}
+    if last and "plan_exact" in last[-1]:
+        row["plan_exact"] = last[-1]["plan_exact"]
+    pol = [v for k, v in m["stages"].items() if k.startswith("policy_")][-1]   # the last (DAgger) round's
+    row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
+    return row
+
+
+def _measured_on_first_rows(name):
+    """Whether a finished run's held-out metrics predate heldout_batch (they covered the first tasks only)."""
+    path = os.path.join("runs", name, "metrics.json")
+    st = json.load(open(path)).get("stages", {}) if os.path.exists(path) else {}
+    return any("heldout_tasks" not in v for k, v in st.items() if k.startswith(("planner_", "policy_")))
 
 
 def shared_stages(table, system, cfg, ref_cfg, ref_run):
