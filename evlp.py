@@ -68,6 +68,7 @@ class Config:
     sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
+    adapter_kernel: int = 2         # conv-pooling adapter kernel in tokens; > g also sees the neighbouring tokens
     head_bits: int = 8              # each token id is predicted as tok_bits/head_bits factorized sub-ids
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
@@ -355,7 +356,8 @@ class VisionTower(nn.Module):
         c_in = tokenizer.out_channels * cfg.use_spatial + cfg.sem_dim * cfg.use_semantic
         if c_in == 0:
             raise ValueError("the vision tower needs at least one of use_semantic / use_spatial")
-        self.adapter = nn.Conv2d(c_in, cfg.d_model, cfg.group, stride=cfg.group)
+        k, g = cfg.adapter_kernel, cfg.group   # padding keeps (S/f)/g positions per side for any k >= g
+        self.adapter = nn.Conv2d(c_in, cfg.d_model, k, stride=g, padding=(k - g + 1) // 2)
 
     def forward(self, x):                        # (B, 3, S, S) -> (B, N, d)
         feats = []
@@ -854,7 +856,7 @@ def per_family(hits, tasks):
 ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
     "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "head_bits"),
     "semantic": ("image_size", "tok_down", "sem_dim"),
-    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "head_bits", "d_model",
+    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "adapter_kernel", "head_bits", "d_model",
                 "n_layer", "n_head", "use_semantic", "use_spatial", "ar"),
     "policy": ("image_size", "policy_width"),
 }
@@ -875,7 +877,8 @@ def load_ckpt(path, modules, cfg, kind):
         raise RuntimeError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}: {e}); delete it to retrain") from None
     if not isinstance(ck, dict) or not {"config", "state", "metrics"} <= set(ck):
         raise RuntimeError(f"checkpoint {path} is not an EVLP-mini checkpoint")
-    diff = {f: (ck["config"].get(f), getattr(cfg, f)) for f in ARCH_FIELDS[kind] if ck["config"].get(f) != getattr(cfg, f)}
+    stored = {**asdict(Config()), **ck["config"]}   # a field added after the checkpoint was saved had its default
+    diff = {f: (stored[f], getattr(cfg, f)) for f in ARCH_FIELDS[kind] if stored[f] != getattr(cfg, f)}
     if diff:
         raise ValueError(f"checkpoint {path} was trained with another config {diff} (stored, now); "
                          "use another --name or delete it")
@@ -1584,6 +1587,9 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_no_last": dict(sft_steps=3600, policy_steps=1800, rsft_steps=0),   # the SFT checkpoint itself
         "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
     },
+    "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens?
+        "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
+    },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
@@ -1612,7 +1618,8 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
             key = f"{system}/seed{seed}"
             cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{system}", **spec[system])
             if key in runs:
-                if _measured_on_first_rows(cfg.name):   # loading its stages measures them again; SR is kept
+                if runs[key].get("heldout_tasks") is None and _finished(cfg.name):   # measured on the first rows:
+                    # loading its stages measures them again (SR, which covered every task, is kept)
                     runs[key].update(_heldout_row(pipeline(cfg)[0], cfg))
                     _write_table(res, out_path)
                 continue
@@ -1649,14 +1656,13 @@ def _heldout_row(m, cfg):
         row["plan_exact"] = last[-1]["plan_exact"]
     pol = [v for k, v in m["stages"].items() if k.startswith("policy_")][-1]   # the last (DAgger) round's
     row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
+    row["heldout_tasks"] = pol.get("heldout_tasks")   # None: measured on the first held-out rows (old runs)
     return row
 
 
-def _measured_on_first_rows(name):
-    """Whether a finished run's held-out metrics predate heldout_batch (they covered the first tasks only)."""
+def _finished(name):
     path = os.path.join("runs", name, "metrics.json")
-    st = json.load(open(path)).get("stages", {}) if os.path.exists(path) else {}
-    return any("heldout_tasks" not in v for k, v in st.items() if k.startswith(("planner_", "policy_")))
+    return os.path.exists(path) and "eval" in json.load(open(path))
 
 
 def shared_stages(table, system, cfg, ref_cfg, ref_run):

@@ -1,0 +1,74 @@
+"""python experiments/word_errors.py [--runs default,budget_s0_long_no_last]: which words of the planner's
+held-out plans are wrong, per family. Writes results/word_errors.json.
+
+On held-out demo states (the oracle's next step is the truth), each greedy plan is split into its parts:
+does it parse, does it name an object that is on the table (the state's caption lists every object), the
+right object, its colour, its letter / size, and the right target. An object that is not on the table means
+the planner cannot read the scene (which colour goes with which letter); a real but wrong object means it
+reads the scene and picks the wrong step.
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+import evlp  # noqa: E402
+
+
+def parts(text):
+    """'pick the pink letter B and place it at the slot 1' -> (('pink', 'letter', 'B'), 'slot 1') or None."""
+    m = envs.ACTION_RE.match(text)
+    if m is None:
+        return None
+    words = m["obj"].split()
+    if words[1] == "letter":                          # <colour> letter <L>
+        return {"colour": words[0], "identity": words[2], "object": m["obj"], "target": m["tgt"]}
+    return {"colour": words[1], "identity": words[0], "object": m["obj"], "target": m["tgt"]}   # <size> <colour> block
+
+
+def word_errors(run, n=1024):
+    cfg = evlp.Config(**json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
+    _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
+    demos = envs.load_npz(os.path.join("runs", run, "demos.npz"))
+    _, V = envs.split_by_episode(demos)                # the raw texts of the held-out transitions
+    Vt = envs.split_by_episode(evlp.to_tensors(demos))[1]
+    idx = torch.linspace(0, len(Vt["x_t"]) - 1, min(n, len(Vt["x_t"]))).round().long()   # as heldout_batch
+    b = evlp.batch_of(Vt, idx)
+    act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
+    rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target")}
+    for a, i in zip(act.tolist(), idx.tolist()):
+        pred, truth, caption = evlp.VOCAB.decode(a), V["action"][i], str(V["caption"][i])
+        p, t = parts(pred), parts(truth)
+        rows["exact"].append(pred == truth)
+        rows["parses"].append(p is not None)
+        rows["on_table"].append(p is not None and p["object"] in caption)
+        for k in ("object", "colour", "identity", "target"):
+            rows[k].append(p is not None and p[k] == t[k])
+    tasks = V["task"][idx.numpy()]
+    return {"heldout_transitions": len(idx),
+            **{k: {"all": float(np.mean(v)), **evlp.per_family(v, tasks)} for k, v in rows.items()}}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", default="default,budget_s0_long_no_last")
+    ap.add_argument("--out", default="results/word_errors.json")
+    args = ap.parse_args()
+    res = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "runs": {}}
+    for run in args.runs.split(","):
+        res["runs"][run] = r = word_errors(run)
+        print(run)
+        print(f"{'':10s}" + "".join(f"{f:>9s}" for f in ("all", *envs.FAMILIES)))
+        for k, v in r.items():
+            if isinstance(v, dict):
+                print(f"{k:10s}" + "".join(f"{v.get(f, float('nan')):9.2f}" for f in ("all", *envs.FAMILIES)))
+    json.dump(res, open(args.out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
