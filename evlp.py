@@ -1697,13 +1697,12 @@ def _share(src, dst, files):
 def compressibility(base, out_path="results/compressibility.json"):
     """App. B.1 (DDPO's sanity check of the RL term): RSFT with the JPEG (in)compressibility reward instead of
     the dynamic reward, from the same SFT checkpoint as run `base.name`; held-out JPEG size of greedy subgoals
-    along the way. The dynamic-reward run is the control."""
-    res = {"command": "python evlp.py compressibility", "runs": {}}
+    along the way. The dynamic-reward run (trained again here, so that all three curves share one probe) is the control."""
+    res = {"command": "python evlp.py compressibility", "machine": machine(), "runs": {}}
     for reward in ("dynamic", "compress", "incompress"):
-        cfg = base if reward == "dynamic" else replace(base, name=f"{base.name}_{reward}", reward=reward)
-        if reward != "dynamic":
-            _share(base.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt",
-                                         "planner_sft.pt", f"policy_{base.policy}.pt"])
+        cfg = replace(base, name=f"{base.name}_{reward}", reward=reward)
+        _share(base.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt",
+                                     "planner_sft.pt", f"policy_{base.policy}.pt"])
         m, _ = pipeline(cfg)
         st = m["stages"]["planner_rsft"]
         res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],

@@ -28,6 +28,15 @@ def header(*cells):
     return row(*cells) + "\n" + row(*["---"] * len(cells))
 
 
+def held(v, text):
+    """Held-out cells of a table row measured before 2026-12-15 on the first held-out rows (stacking only)."""
+    return text if v.get("heldout_tasks") else f"{text} *"
+
+
+STALE = ("`*`: measured on the first held-out rows only, which are stacking transitions (the run's checkpoints "
+         "were not kept, so it could not be measured again on all 20 tasks).")
+
+
 def machine(res):
     return res.get("machine", "the session-2 machine (CPU model not recorded)")
 
@@ -45,6 +54,7 @@ def pipeline(r):
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     fam = ", ".join(f"{k} {v['psnr']:.1f} / {v['ssim']:.3f}" for k, v in tok["per_family"].items())
     out = [f"### The main job: `{r['command']}` (`results/pipeline_default.json`)",
+           "Held-out measurements use transitions spread over all 20 tasks (`heldout_batch`; 256 for the planner, 512 for the policy). "
            f"Measured on {machine(r)}. Stage seconds: "
            + ", ".join(f"{k} {v:.0f}" for k, v in sec.items() if k != "total") + f"; **total {sec['total']:.0f}** (budget 1200).", "",
            header("stage", "held-out measurement", "value", "reference"),
@@ -61,6 +71,8 @@ def pipeline(r):
             s = st[name]
             out.append(row(name.replace("planner_", "").upper(), "plan exact / subgoal PSNR / SSIM / dynamic reward",
                            f"{f(s.get('plan_exact'))} / {f(s.get('subgoal_psnr'), 2)} / {f(s.get('subgoal_ssim'))} / {f(s.get('subgoal_reward'))}", ""))
+            if "plan_exact_family" in s:
+                out.append(row("", "plan exact per family", ", ".join(f"{k} {v:.2f}" for k, v in s["plan_exact_family"].items()), ""))
     pol = next((k, v) for k, v in st.items() if k.startswith("policy_"))
     out += [row(pol[0].replace("_", " "), "pick / place accuracy (true action and next frame)",
                 f"{f(pol[1]['pick_acc'])} / {f(pol[1]['place_acc'])}", ""), "",
@@ -91,29 +103,30 @@ def table1(r):
     for k, v in sorted(r["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
         p = v["policy"]
         out.append(row(k, f(v.get("valid")), f(v.get("exact")), f(v.get("psnr"), 2), f(v.get("ssim")), f(v.get("reward")),
-                       p["mode"], f(p["pick_acc"]), f(p["place_acc"]), f(v.get("seconds"), 0)))
-    return out
+                       p["mode"], held(v, f(p["pick_acc"])), held(v, f(p["place_acc"])), f(v.get("seconds"), 0)))
+    return out + ["", STALE]
 
 
 def ablations(r):
     out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`, the variants run so far)", "",
-           header("run", "SR", "oracle-actor SR", "LA valid", "subgoal PSNR / SSIM", "next-state PSNR / SSIM (table 4)")]
+           header("run", "SR", "oracle-actor SR", "LA valid", "held-out plan exact", "subgoal PSNR / SSIM", "next-state PSNR / SSIM (table 4)")]
     for k, v in r["runs"].items():
         ns = v.get("next_state") or {}
-        out.append(row(k, f(v["sr_mean"]), f((v.get("oracle_actor") or {}).get("sr_mean")), f(v.get("valid")),
-                       f"{f(v.get('psnr'), 2)} / {f(v.get('ssim'))}", f"{f(ns.get('psnr'), 2)} / {f(ns.get('ssim'))}"))
-    return out
+        out.append(row(k, f(v["sr_mean"]), f((v.get("oracle_actor") or {}).get("sr_mean")), f(v.get("valid")), f(v.get("plan_exact")),
+                       f"{f(v.get('psnr'), 2)} / {f(v.get('ssim'))}", held(v, f"{f(ns.get('psnr'), 2)} / {f(ns.get('ssim'))}")))
+    return out + ["", STALE]
 
 
 def runs_table(r, title, intro):
     """One row per run of a single-seed table: SR per family, the words alone, LA, subgoals, the policy."""
     out = [f"### {title}: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/{r['command'].split()[-1]}.json`)",
-           intro, "", header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "subgoal PSNR", "policy pick / place")]
+           intro, "", header("run", *FAMILIES, "SR", "oracle-actor SR", "LA valid / exact", "held-out plan exact",
+                             "subgoal PSNR", "policy pick / place")]
     for k, v in r["runs"].items():
         p = v["policy"]
         out.append(row(k, *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"]),
                        f((v.get("oracle_actor") or {}).get("sr_mean")), f"{f(v.get('valid'))} / {f(v.get('exact'))}",
-                       f(v.get("psnr"), 2), f"{f(p['pick_acc'])} / {f(p['place_acc'])}"))
+                       f(v.get("plan_exact")), f(v.get("psnr"), 2), held(v, f"{f(p['pick_acc'])} / {f(p['place_acc'])}")))
     return out
 
 
@@ -136,6 +149,25 @@ def dagger(r):
         out += ["", f"{k}: train-seed SR of the rollouts by round (the system before that round's fine-tuning): "
                 + ", ".join(f"round {n} {f(x['sr_mean'])}" for n, x in c.items())
                 + ("." if "0" in c else "; rounds 0-1 were shared from the 2-round run, rolled out before the SR was logged.")]
+    return out
+
+
+def vision(r):
+    return runs_table(r, "Can the planner read letters? (not in the paper)",
+                      "The default against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
+                      "so that every letter glyph lies whole inside some position's window; same demos, tokenizer, semantic "
+                      "encoder and policy, its own pretraining, SFT and RSFT.")
+
+
+def word_errors(r):
+    parts = ("exact", "on_table", "object", "colour", "identity", "target")
+    out = [f"### Which words are wrong: `{r['command']}` (`results/word_errors.json`)",
+           "Greedy plans on held-out demo states (all 20 tasks) split into their parts: the whole action, an object that is on "
+           "the table at all, the right object, its colour, its letter / size, the right target.", "",
+           header("run", "family", *parts)]
+    for run, v in r["runs"].items():
+        for fam in ("all", *FAMILIES):
+            out.append(row(run if fam == "all" else "", fam, *[f(v[p][fam], 2) for p in parts]))
     return out
 
 
@@ -206,7 +238,8 @@ def report():
         r = load(name)
         return fn(r) if r is not None else []
     parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
-             section(ablations, "ablations.json"), section(budget, "budget.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+             section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
+             section(word_errors, "word_errors.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
