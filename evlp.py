@@ -66,6 +66,8 @@ class Config:
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
     sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
+    sem_same_task: float = 0.0      # share of sigmoid-loss batches drawn from one task: hard negatives whose
+                                    # captions differ only in which letters / colours are where
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     adapter_kernel: int = 2         # conv-pooling adapter kernel in tokens; > g also sees the neighbouring tokens
@@ -1012,31 +1014,41 @@ def tokenizer_metrics(tok, V, cfg):
                            for f in envs.FAMILIES if (fam == f).any()}}
 
 
-def train_semantic(cfg, D, V):
+def train_semantic(cfg, D):
     sem = SemanticEncoder(cfg).to(cfg.device)
     draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
+    rng = np.random.default_rng(cfg.seed + 1)
+    by_task = [np.flatnonzero(D["task"] == t) for t in np.unique(D["task"])]
 
     def step(s):
         i = draw()
+        if rng.random() < cfg.sem_same_task:
+            i = torch.from_numpy(rng.choice(by_task[rng.integers(len(by_task))], size=len(i)))
         return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(D["caption"][i].to(cfg.device)),
                            sem.t, sem.b)
     _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg)
-    return sem, semantic_metrics(sem, V, cfg)
+    return sem, {}
 
 
 @torch.no_grad()
 def semantic_metrics(sem, V, cfg, n=64, trials=20):
-    """Held-out frame -> caption retrieval: top-1 among n candidates (random groups of distinct captions)."""
+    """Held-out frame -> caption retrieval: top-1 among n candidates drawn at random (captions of other tasks
+    are easy negatives) and among n drawn from the frame's own task (they differ in which objects are where)."""
     rng = np.random.default_rng(0)
-    caps = V["caption"]
-    hits = total = 0
-    for _ in range(trials):
-        idx = rng.choice(len(caps), size=min(n, len(caps)), replace=False)
-        sim = sem.embed_image(V["x_t"][idx].to(cfg.device)) @ sem.embed_text(caps[idx].to(cfg.device)).T
-        same = (caps[idx][:, None] == caps[idx][None]).all(-1)      # duplicate captions count as correct
-        hits += int(same[torch.arange(len(idx)), sim.argmax(1).cpu()].sum())
-        total += len(idx)
-    return {"retrieval_top1": hits / total, "candidates": min(n, len(caps))}
+    caps, tasks = V["caption"], np.asarray(V["task"])
+
+    def top1(groups):
+        hits = total = 0
+        for idx in groups:
+            sim = sem.embed_image(V["x_t"][idx].to(cfg.device)) @ sem.embed_text(caps[idx].to(cfg.device)).T
+            same = (caps[idx][:, None] == caps[idx][None]).all(-1)      # duplicate captions count as correct
+            hits += int(same[torch.arange(len(idx)), sim.argmax(1).cpu()].sum())
+            total += len(idx)
+        return hits / total
+    mixed = [rng.choice(len(caps), size=min(n, len(caps)), replace=False) for _ in range(trials)]
+    own = [rng.choice(np.flatnonzero(tasks == t), size=min(n, int((tasks == t).sum())), replace=False) for t in np.unique(tasks)]
+    return {"heldout_tasks": len(own), "retrieval_top1": top1(mixed), "candidates": min(n, len(caps)),
+            "retrieval_top1_same_task": top1(own)}
 
 
 def add_image_targets(D, tok, cfg):
@@ -1321,7 +1333,8 @@ def pipeline(cfg, progress=True, until=None):
     stage("tokenizer", "tokenizer", {"tokenizer": tok}, lambda: _train_into(tok, train_tokenizer(cfg, D, V)))
     tok.eval().requires_grad_(False)
     sem = SemanticEncoder(cfg).to(cfg.device)
-    stage("semantic", "semantic", {"semantic": sem}, lambda: _train_into(sem, train_semantic(cfg, D, V)))
+    stage("semantic", "semantic", {"semantic": sem}, lambda: _train_into(sem, train_semantic(cfg, D)),
+          lambda: semantic_metrics(sem.eval(), V, cfg))
     sem.eval().requires_grad_(False)
     if until == "semantic":
         return metrics, (tok, sem, None, None)
@@ -1588,7 +1601,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens?
-        "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
+        "A_full": dict(), "adapter_k3": dict(adapter_kernel=3), "sem_hard": dict(sem_same_task=0.5),
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -1599,6 +1612,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
+SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_same_task")                # ... and the semantic encoder
 
 
 def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
@@ -1669,7 +1683,9 @@ def shared_stages(table, system, cfg, ref_cfg, ref_run):
     """(run, file) pairs a table's system starts from: the reference's data, tokenizer and semantic encoder,
     its policy when every field a policy depends on matches, and the stages SHARES names."""
     same_policy = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in POLICY_FIELDS)
-    files = ["demos.npz", "tokenizer.pt", "semantic.pt", *["policy_multimodal.pt"] * same_policy, *SHARES.get(system, ())]
+    same_semantic = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in SEMANTIC_FIELDS)
+    files = ["demos.npz", "tokenizer.pt", *["semantic.pt"] * same_semantic, *["policy_multimodal.pt"] * same_policy,
+             *SHARES.get(system, ())]
     return [(f"{table}_s{cfg.seed}_{f.split('/')[0]}", f.split("/")[1]) if "/" in f else (ref_run, f) for f in files]
 
 

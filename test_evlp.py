@@ -607,6 +607,7 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert set(m["eval"]["sr_family"]) == set(envs.FAMILIES) and 0 <= m["eval"]["sr_mean"] <= 1
     held_tasks = len(set(envs.split_by_episode(envs.load_npz("runs/t/demos.npz"))[1]["task"]))
     assert m["stages"]["planner_sft"]["heldout_tasks"] == m["stages"]["policy_multimodal"]["heldout_tasks"] == held_tasks
+    assert 0 <= m["stages"]["semantic"]["retrieval_top1_same_task"] <= 1 and m["stages"]["semantic"]["heldout_tasks"] == held_tasks
     ck = torch.load("runs/t/planner_sft.pt", weights_only=True)   # metrics from before the fix: measured again
     del ck["metrics"]["heldout_tasks"], ck["metrics"]["plan_exact_family"]
     torch.save(ck, "runs/t/planner_sft.pt")
@@ -666,7 +667,7 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
-def test_tables_share_a_policy_only_when_it_would_train_identically():
+def test_tables_share_a_stage_only_when_it_would_train_identically():
     base = evlp.Config()
     share = lambda table, system: evlp.shared_stages(table, system, evlp.replace(base, **evlp.TABLES[table][system]), base, "ref")
     assert ("ref", "policy_multimodal.pt") in share("table1", "evlp_sft")
@@ -676,6 +677,9 @@ def test_tables_share_a_policy_only_when_it_would_train_identically():
     long_sft = share("budget", "long_sft")     # the no-RL control takes its SFT stage and policy from long_rsft
     assert ("budget_s0_long_rsft", "planner_sft.pt") in long_sft and ("budget_s0_long_rsft", "policy_multimodal.pt") in long_sft
     assert ("ref", "policy_multimodal.pt") not in long_sft
+    sem_hard = share("vision", "sem_hard")     # trains its own semantic encoder, keeps the policy
+    assert ("ref", "semantic.pt") not in sem_hard and ("ref", "policy_multimodal.pt") in sem_hard
+    assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
