@@ -66,8 +66,6 @@ class Config:
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
     sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
-    sem_same_task: float = 0.0      # share of sigmoid-loss batches drawn from one task: hard negatives whose
-                                    # captions differ only in which letters / colours are where
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     adapter_kernel: int = 2         # conv-pooling adapter kernel in tokens; > g also sees the neighbouring tokens
@@ -1017,13 +1015,9 @@ def tokenizer_metrics(tok, V, cfg):
 def train_semantic(cfg, D):
     sem = SemanticEncoder(cfg).to(cfg.device)
     draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
-    rng = np.random.default_rng(cfg.seed + 1)
-    by_task = [np.flatnonzero(D["task"] == t) for t in np.unique(D["task"])]
 
     def step(s):
         i = draw()
-        if rng.random() < cfg.sem_same_task:
-            i = torch.from_numpy(rng.choice(by_task[rng.integers(len(by_task))], size=len(i)))
         return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(D["caption"][i].to(cfg.device)),
                            sem.t, sem.b)
     _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg)
@@ -1601,7 +1595,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens?
-        "A_full": dict(), "adapter_k3": dict(adapter_kernel=3), "sem_hard": dict(sem_same_task=0.5),
+        "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -1612,7 +1606,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
-SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_same_task")                # ... and the semantic encoder
+SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder
 
 
 def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):

@@ -171,6 +171,17 @@ def word_errors(r):
     return out
 
 
+def letter_probe(r):
+    out = [f"### Where the letter is lost: `{r['command']}` (`results/letter_probe.json`)",
+           "A linear probe (logistic regression) fit on letter tiles of train-seed frames of the 9 letter tasks and scored on "
+           "test-seed frames, at each stage of the planner's vision path (`--encoders_only`: a run's tokenizer and semantic "
+           "encoder before any planner training).", "", header("run", "stage", "dims", "letter (26-way)", "colour")]
+    for run, v in r["runs"].items():
+        for k, (stage, s) in enumerate(v["stages"].items()):
+            out.append(row(run if k == 0 else "", stage, s["dims"], f(s["letter_acc"]), f(s["colour_acc"])))
+    return out
+
+
 def swap(r):
     out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
@@ -239,7 +250,7 @@ def report():
         return fn(r) if r is not None else []
     parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
-             section(word_errors, "word_errors.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+             section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)

@@ -677,9 +677,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     long_sft = share("budget", "long_sft")     # the no-RL control takes its SFT stage and policy from long_rsft
     assert ("budget_s0_long_rsft", "planner_sft.pt") in long_sft and ("budget_s0_long_rsft", "policy_multimodal.pt") in long_sft
     assert ("ref", "policy_multimodal.pt") not in long_sft
-    sem_hard = share("vision", "sem_hard")     # trains its own semantic encoder, keeps the policy
-    assert ("ref", "semantic.pt") not in sem_hard and ("ref", "policy_multimodal.pt") in sem_hard
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
+    own_sem = evlp.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
+    assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):

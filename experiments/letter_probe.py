@@ -54,6 +54,13 @@ def window(fmap, rows, k):
 
 
 @torch.no_grad()
+def encoder_features(tok, sem, x, rows):
+    """Before the planner: the tokenizer's encoder (what the spatial encoder starts from) and the semantic encoder."""
+    return {"pixels (12 x 12)": window(x, rows, 12), "tokenizer encoder": window(tok.features(x), rows, 3),
+            "semantic encoder": window(sem.features(x * 2 - 1), rows, 3)}
+
+
+@torch.no_grad()
 def features(model, x, rows, instr):
     vis = model.vision
     spatial = vis.spatial(x * 2 - 1)
@@ -88,26 +95,33 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="default")
     ap.add_argument("--episodes", type=int, default=60, help="frames per task for each of fit and score")
+    ap.add_argument("--encoders_only", action="store_true", help="probe the run's tokenizer and semantic encoder only")
+    ap.add_argument("--untrained", action="store_true", help="the run's encoders with a freshly initialized planner")
     ap.add_argument("--out", default="results/letter_probe.json")
     args = ap.parse_args()
     torch.manual_seed(0)
     cfg = evlp.Config(**json.load(open(os.path.join("runs", args.run, "metrics.json")))["config"])
-    _, (_, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")
-    res = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "run": args.run, "stages": {}}
+    _, (tok, sem, model, _) = evlp.pipeline(cfg, progress=False, until="semantic" if args.encoders_only or args.untrained else "planner")
+    if args.untrained:   # is the letter lost by the adapter's shape, or by what SFT trains it to keep?
+        model = evlp.EVLP(cfg, tok, sem).eval()
+    res = json.load(open(args.out)) if os.path.exists(args.out) else {}
+    res.setdefault("runs", {})
+    res.update({"command": "python experiments/letter_probe.py", "machine": evlp.machine()})
+    res["runs"][args.run + " (encoders)" * args.encoders_only + " (untrained planner)" * args.untrained] = out = {"command": "python " + " ".join(sys.argv), "stages": {}}
     parts = {}
     for split, seeds in (("train", range(0, 2 * args.episodes, 2)), ("test", range(10001, 10001 + 2 * args.episodes, 2))):
         x, instr, rows = tiles(seeds)
-        parts[split] = (features(model, x, rows, instr), rows)
+        parts[split] = (encoder_features(tok, sem, x, rows) if args.encoders_only else features(model, x, rows, instr), rows)
     (ftr, rtr), (fte, rte) = parts["train"], parts["test"]
-    res["tiles"] = {"train": len(rtr), "test": len(rte)}
-    res["majority_letter"] = float(np.mean(rte[:, 3] == np.bincount(rtr[:, 3].astype(int)).argmax()))
+    out["tiles"] = {"train": len(rtr), "test": len(rte)}
+    out["majority_letter"] = float(np.mean(rte[:, 3] == np.bincount(rtr[:, 3].astype(int)).argmax()))
     for name in ftr:
-        res["stages"][name] = {"dims": int(ftr[name].shape[1]),
+        out["stages"][name] = {"dims": int(ftr[name].shape[1]),
                                "letter_acc": probe(ftr[name], rtr[:, 3], fte[name], rte[:, 3], 26),
                                "colour_acc": probe(ftr[name], rtr[:, 4], fte[name], rte[:, 4], len(envs.COLORS))}
-        print(f"{name:20s} dims {res['stages'][name]['dims']:5d}  letter {res['stages'][name]['letter_acc']:.3f}  "
-              f"colour {res['stages'][name]['colour_acc']:.3f}")
-    print(f"majority letter {res['majority_letter']:.3f}; tiles fit / scored {len(rtr)} / {len(rte)}")
+        print(f"{name:20s} dims {out['stages'][name]['dims']:5d}  letter {out['stages'][name]['letter_acc']:.3f}  "
+              f"colour {out['stages'][name]['colour_acc']:.3f}")
+    print(f"majority letter {out['majority_letter']:.3f}; tiles fit / scored {len(rtr)} / {len(rte)}")
     json.dump(res, open(args.out, "w"), indent=1)
 
 
