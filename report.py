@@ -175,8 +175,8 @@ def word_errors(r):
 def letter_probe(r):
     out = [f"### Where the letter is lost: `{r['command']}` (`results/letter_probe.json`)",
            "A linear probe (logistic regression) fit on letter tiles of train-seed frames of the 9 letter tasks and scored on "
-           "test-seed frames, at each stage of the planner's vision path (`--encoders_only`: a run's tokenizer and semantic "
-           "encoder before any planner training).", "", header("run", "stage", "dims", "letter (26-way)", "colour")]
+           "test-seed frames, at each stage of the planner's vision path (`--untrained --width 512`: the run's encoders "
+           "with a freshly initialized, 512-wide planner).", "", header("run", "stage", "dims", "letter (26-way)", "colour")]
     for run, v in r["runs"].items():
         for k, (stage, s) in enumerate(v["stages"].items()):
             out.append(row(run if k == 0 else "", stage, s["dims"], f(s["letter_acc"]), f(s["colour_acc"])))

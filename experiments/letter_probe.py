@@ -6,8 +6,10 @@ its centre are read from each stage of the planner's vision path and a linear cl
 regression) is fit to its letter (26-way) and its colour. Stages: the raw 12 x 12-pixel patch (the reference: a
 linear read-out of the pixels), the spatial encoder (3 x 3 tokens around the centre), the frozen semantic encoder
 (the same window), the adapter's output (the 2 x 2 planner positions nearest the centre) and the transformer's
-last hidden states at those positions. If a stage reads the letter well and the next does not, that is where it
-is lost.
+last hidden states at those positions. "adapter input, the same 2 x 2 positions" is what the adapter sees there
+(spatial + semantic features, g x g tokens per position): against the centred 3 x 3 window it shows the cost of
+the glyph sitting at any offset in the positions' fixed grid; against the adapter output, the cost of the adapter.
+A probe is a lower bound on what a stage holds (fit on ~11k tiles).
 """
 import argparse
 import json
@@ -65,6 +67,8 @@ def features(model, x, rows, instr):
     vis = model.vision
     spatial = vis.spatial(x * 2 - 1)
     semantic = vis.semantic(x * 2 - 1)
+    fused = torch.cat([f for f in (spatial, semantic) if f is not None], 1)   # what the adapter convolves
+    g = model.cfg.group
     tokens = vis(x)                                               # (B, N, d)
     n = int(model.cfg.n_pos ** 0.5)
     grid = lambda t: t.transpose(1, 2).reshape(len(x), -1, n, n)  # (B, N, d) -> (B, d, n, n)
@@ -72,7 +76,9 @@ def features(model, x, rows, instr):
     h, kinds, valid = model.context([x], task, instr)
     hidden = model.run(h, kinds, valid)[:, :model.cfg.n_pos]      # last hidden states at the image positions
     return {"pixels (12 x 12)": window(x, rows, 12), "spatial encoder": window(spatial, rows, 3),
-            "semantic encoder": window(semantic, rows, 3), "adapter output": window(grid(tokens), rows, 2),
+            "semantic encoder": window(semantic, rows, 3),
+            "adapter input, the same 2 x 2 positions": window(F.pixel_unshuffle(fused, g), rows, 2),
+            "adapter output": window(grid(tokens), rows, 2),
             "transformer hidden": window(grid(hidden), rows, 2)}
 
 
@@ -94,20 +100,21 @@ def probe(train, y_train, test, y_test, classes, steps=300):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="default")
-    ap.add_argument("--episodes", type=int, default=60, help="frames per task for each of fit and score")
+    ap.add_argument("--episodes", type=int, default=240, help="frames per task for each of fit and score")
     ap.add_argument("--encoders_only", action="store_true", help="probe the run's tokenizer and semantic encoder only")
     ap.add_argument("--untrained", action="store_true", help="the run's encoders with a freshly initialized planner")
+    ap.add_argument("--width", type=int, default=0, help="with --untrained: the fresh planner's d_model")
     ap.add_argument("--out", default="results/letter_probe.json")
     args = ap.parse_args()
     torch.manual_seed(0)
     cfg = evlp.Config(**json.load(open(os.path.join("runs", args.run, "metrics.json")))["config"])
     _, (tok, sem, model, _) = evlp.pipeline(cfg, progress=False, until="semantic" if args.encoders_only or args.untrained else "planner")
     if args.untrained:   # is the letter lost by the adapter's shape, or by what SFT trains it to keep?
-        model = evlp.EVLP(cfg, tok, sem).eval()
+        model = evlp.EVLP(evlp.replace(cfg, d_model=args.width or cfg.d_model), tok, sem).eval()
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
     res.setdefault("runs", {})
     res.update({"command": "python experiments/letter_probe.py", "machine": evlp.machine()})
-    res["runs"][args.run + " (encoders)" * args.encoders_only + " (untrained planner)" * args.untrained] = out = {"command": "python " + " ".join(sys.argv), "stages": {}}
+    res["runs"][args.run + " (encoders)" * args.encoders_only + f" (untrained planner{f', d_model {args.width}' if args.width else ''})" * args.untrained] = out = {"command": "python " + " ".join(sys.argv), "stages": {}}
     parts = {}
     for split, seeds in (("train", range(0, 2 * args.episodes, 2)), ("test", range(10001, 10001 + 2 * args.episodes, 2))):
         x, instr, rows = tiles(seeds)
