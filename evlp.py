@@ -68,7 +68,7 @@ class Config:
     sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
-    adapter_kernel: int = 2         # conv-pooling adapter kernel in tokens; > g also sees the neighbouring tokens
+    adapter_kernel: int = 0         # conv-pooling adapter kernel in tokens: 0 = g; > g also sees the neighbours
     head_bits: int = 8              # each token id is predicted as tok_bits/head_bits factorized sub-ids
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
@@ -356,7 +356,9 @@ class VisionTower(nn.Module):
         c_in = tokenizer.out_channels * cfg.use_spatial + cfg.sem_dim * cfg.use_semantic
         if c_in == 0:
             raise ValueError("the vision tower needs at least one of use_semantic / use_spatial")
-        k, g = cfg.adapter_kernel, cfg.group   # padding keeps (S/f)/g positions per side for any k >= g
+        k, g = cfg.adapter_kernel or cfg.group, cfg.group   # padding keeps (S/f)/g positions per side
+        if k < g:
+            raise ValueError(f"adapter_kernel {k} must be 0 or >= group {g}")
         self.adapter = nn.Conv2d(c_in, cfg.d_model, k, stride=g, padding=(k - g + 1) // 2)
 
     def forward(self, x):                        # (B, 3, S, S) -> (B, N, d)
@@ -869,6 +871,13 @@ def save_ckpt(path, modules, cfg, metrics):
     os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
 
 
+def _normalized(d):
+    """A stored config dict as a Config: fields added after it was saved take their defaults (the behaviour
+    before they existed), and the adapter kernel is made explicit (0 means g)."""
+    c = replace(Config(), **{k: v for k, v in d.items() if k in Config.__dataclass_fields__})
+    return replace(c, adapter_kernel=c.adapter_kernel or c.group)
+
+
 def load_ckpt(path, modules, cfg, kind):
     """Load state dicts saved by save_ckpt (weights_only=True: no code runs from the file)."""
     try:
@@ -877,8 +886,8 @@ def load_ckpt(path, modules, cfg, kind):
         raise RuntimeError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}: {e}); delete it to retrain") from None
     if not isinstance(ck, dict) or not {"config", "state", "metrics"} <= set(ck):
         raise RuntimeError(f"checkpoint {path} is not an EVLP-mini checkpoint")
-    stored = {**asdict(Config()), **ck["config"]}   # a field added after the checkpoint was saved had its default
-    diff = {f: (stored[f], getattr(cfg, f)) for f in ARCH_FIELDS[kind] if stored[f] != getattr(cfg, f)}
+    stored, now = asdict(_normalized(ck["config"])), asdict(_normalized(asdict(cfg)))
+    diff = {f: (stored[f], now[f]) for f in ARCH_FIELDS[kind] if stored[f] != now[f]}
     if diff:
         raise ValueError(f"checkpoint {path} was trained with another config {diff} (stored, now); "
                          "use another --name or delete it")
@@ -1689,8 +1698,7 @@ def _run_with_config(cfg):
         path = os.path.join("runs", name, "metrics.json")
         if name != cfg.name and os.path.exists(path):
             m = json.load(open(path))
-            # a field added after that run was recorded had its default (new fields keep the old behaviour)
-            if "eval" in m and {**asdict(Config()), **m.get("config", {}), "name": cfg.name} == asdict(cfg):
+            if "eval" in m and _normalized({**m.get("config", {}), "name": cfg.name}) == _normalized(asdict(cfg)):
                 return name
     return None
 
