@@ -1696,9 +1696,8 @@ def _run_with_config(cfg):
     """A finished run directory trained with cfg in every field but the name, or None."""
     for name in sorted(os.listdir("runs")) if os.path.isdir("runs") else []:
         path = os.path.join("runs", name, "metrics.json")
-        if name != cfg.name and os.path.exists(path):
-            m = json.load(open(path))
-            if "eval" in m and _normalized({**m.get("config", {}), "name": cfg.name}) == _normalized(asdict(cfg)):
+        if name != cfg.name and _finished(name):
+            if _normalized({**json.load(open(path)).get("config", {}), "name": cfg.name}) == _normalized(asdict(cfg)):
                 return name
     return None
 

@@ -13,7 +13,6 @@ import os
 import sys
 
 import numpy as np
-import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
@@ -34,24 +33,21 @@ def parts(text):
 def word_errors(run, n=1024):
     cfg = evlp.Config(**json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
     _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
-    demos = envs.load_npz(os.path.join("runs", run, "demos.npz"))
-    _, V = envs.split_by_episode(demos)                # the raw texts of the held-out transitions
-    Vt = envs.split_by_episode(evlp.to_tensors(demos))[1]
-    idx = torch.linspace(0, len(Vt["x_t"]) - 1, min(n, len(Vt["x_t"]))).round().long()   # as heldout_batch
-    b = evlp.batch_of(Vt, idx)
+    _, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
+    raw = evlp.heldout_batch(V, n)                     # the texts of the held-out rows the planner sees below
+    b = evlp.to_tensors(raw)
     act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
     rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target")}
-    for a, i in zip(act.tolist(), idx.tolist()):
-        pred, truth, caption = evlp.VOCAB.decode(a), V["action"][i], str(V["caption"][i])
+    for a, truth, caption in zip(act.tolist(), raw["action"], raw["caption"]):
+        pred, caption = evlp.VOCAB.decode(a), str(caption)
         p, t = parts(pred), parts(truth)
         rows["exact"].append(pred == truth)
         rows["parses"].append(p is not None)
         rows["on_table"].append(p is not None and p["object"] in caption)
         for k in ("object", "colour", "identity", "target"):
             rows[k].append(p is not None and p[k] == t[k])
-    tasks = V["task"][idx.numpy()]
-    return {"heldout_transitions": len(idx),
-            **{k: {"all": float(np.mean(v)), **evlp.per_family(v, tasks)} for k, v in rows.items()}}
+    return {"heldout_transitions": len(raw["task"]),
+            **{k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}}
 
 
 def main():
