@@ -332,6 +332,7 @@ def test_make_rejects_bad_arguments():
 import torch  # noqa: E402
 
 import evlp  # noqa: E402
+import tables  # noqa: E402
 
 def tiny_cfg(**kw):
     base = evlp.replace(evlp.quick(evlp.Config()), d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8,
@@ -656,20 +657,20 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = evlp.replace(tiny_cfg(), eval_episodes=1, episodes=3)
     out = str(tmp_path / "t1.json")
-    res = evlp.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
+    res = tables.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
     assert set(res["systems"]) == {"end_to_end", "evlp_rsft"} and res["seeds"] == [0]
     for fam in (*envs.FAMILIES, "mean"):
         assert 0 <= res["systems"]["evlp_rsft"][fam]["mean"] <= 1 and res["systems"]["evlp_rsft"][fam]["std"] == 0
     assert "oracle_actor" in res["runs"]["evlp_rsft/seed0"] and "oracle_actor" not in res["runs"]["end_to_end/seed0"]
     assert not os.path.exists(tmp_path / "runs" / "table1_s0_end_to_end" / "planner_sft.pt")   # no planner trained
     t0 = time.perf_counter()
-    again = evlp.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
+    again = tables.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
     assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
 def test_tables_share_a_stage_only_when_it_would_train_identically():
     base = evlp.Config()
-    share = lambda table, system: evlp.shared_stages(table, system, evlp.replace(base, **evlp.TABLES[table][system]), base, "ref")
+    share = lambda table, system: tables.shared_stages(table, system, evlp.replace(base, **tables.TABLES[table][system]), base, "ref")
     assert ("ref", "policy_multimodal.pt") in share("table1", "evlp_sft")
     assert ("ref", "planner_sft.pt") in share("table1", "evlp_sft")
     long_rsft = share("budget", "long_rsft")   # trains its policy 3x longer: it must not load the reference's
@@ -678,7 +679,7 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert ("budget_s0_long_rsft", "planner_sft.pt") in long_sft and ("budget_s0_long_rsft", "policy_multimodal.pt") in long_sft
     assert ("ref", "policy_multimodal.pt") not in long_sft
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
-    own_sem = evlp.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
+    own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
 
 

@@ -1,0 +1,231 @@
+"""The paper's tables as experiments over `evlp` runs: systems x training seeds, resumable.
+
+`python evlp.py table1 | ablations | budget | dagger | vision` (run_table), `python evlp.py compressibility`
+(App. B.1) and `python evlp.py soak` land here. Each system is a set of `evlp.Config` overrides (TABLES); a
+system starts from the reference system's stages that it would train identically (SHARES), so a table costs
+only what differs. Every system x seed result is written to results/<table>.json as it finishes.
+"""
+import json
+import os
+import shutil
+import time
+from dataclasses import asdict, replace
+
+import numpy as np
+
+import envs
+from evlp import Config, System, config_from_dict, evaluate, machine, pipeline, quick
+
+TABLES = {  # table -> {system: Config overrides}; the first system is the reference whose stages others reuse
+    "table1": {
+        "evlp_rsft": dict(),
+        "evlp_sft": dict(rl=False),
+        "evlp_ar": dict(ar=True),                                      # autoregressive image tokens (SFT only)
+        "visual_planner": dict(plan_text=False, policy="image"),       # subgoal images only (SuSIE-like)
+        "language_planner": dict(generate=False, policy="language"),   # EVLP w/o Gen (EmbodiedGPT-like; table 5)
+        "end_to_end": dict(policy="instruction"),                      # CLIPort-like: instruction -> pick/place
+    },
+    "ablations": {  # table 3, A-G; its next-state columns (FDM given x_t and the action) are table 4
+        "A_full": dict(), "B_wo_en": dict(use_spatial=False), "C_wo_se": dict(use_semantic=False),
+        "D_wo_idm": dict(idm=False), "E_wo_fdm": dict(fdm=False), "F_wo_rl": dict(rl=False), "G_rl_only": dict(sft=False),
+    },
+    "dagger": {  # not in the paper: DAgger rounds after the policy, against the same fine-tuning on demos only
+        "A_full": dict(), "dagger_r2": dict(dagger_rounds=2), "control_r2": dict(dagger_rounds=2, dagger_episodes=0),
+        "dagger_r4": dict(dagger_rounds=4), "control_r4": dict(dagger_rounds=4, dagger_episodes=0),
+    },
+    "budget": {  # not in the paper: RSFT vs SFT when SFT trains 2x and the policy 3x the default's steps
+        "A_full": dict(), "long_rsft": dict(sft_steps=3600, policy_steps=1800),
+        "long_sft": dict(sft_steps=3600, policy_steps=1800, rl=False),
+        "long_no_last": dict(sft_steps=3600, policy_steps=1800, rsft_steps=0),   # the SFT checkpoint itself
+        "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
+    },
+    "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens?
+        "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
+    },
+}
+SHARES = {  # system -> stages it takes from the reference because they are trained identically
+    "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
+    "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
+    **{s: ("planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt") for s in ("dagger_r2", "control_r2", "dagger_r4", "control_r4")},
+    "long_rsft": ("planner_pretrain.pt",),   # "system/file": from that system's run of the same table and seed
+    **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
+}
+POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
+SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder
+
+
+def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
+    """python evlp.py table1 | ablations: closed-loop SR of every system x seed on the same held-out test
+    seeds, with the learned policy and, for systems that write actions, with the oracle actor. Each result
+    is saved as it finishes; a rerun skips finished ones, so a table can be filled over several runs."""
+    spec = TABLES[table]
+    systems = list(spec) if systems is None else [s for s in spec if s in systems]
+    out_path = out_path or f"results/{table}.json"
+    res = json.load(open(out_path)) if os.path.exists(out_path) else {}
+    res.update({"command": f"python evlp.py {table}", "eval_episodes": base.eval_episodes,
+                "seeds": sorted(set(res.get("seeds", [])) | set(seeds))})
+    runs = res.setdefault("runs", {})
+    ref = next(iter(spec))
+    for seed in seeds:
+        for system in sorted(systems, key=lambda s: s != ref):   # the reference first: the others reuse its stages
+            key = f"{system}/seed{seed}"
+            cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{system}", **spec[system])
+            if key in runs:
+                if runs[key].get("heldout_tasks") is None and _finished(cfg.name):   # measured on the first rows:
+                    # loading its stages measures them again (SR, which covered every task, is kept)
+                    runs[key].update(_heldout_row(pipeline(cfg)[0], cfg))
+                    _write_table(res, out_path)
+                continue
+            same = _run_with_config(cfg)
+            if same:   # exactly this system was trained before (e.g. by `python evlp.py`): reuse it whole
+                _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
+            elif system != ref:   # the reference's stages, from its own run or any run with its config
+                ref_cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{ref}", **spec[ref])
+                src = ref_cfg.name if os.path.isdir(os.path.join("runs", ref_cfg.name)) else _run_with_config(ref_cfg)
+                for run, f in shared_stages(table, system, cfg, ref_cfg, src or ref_cfg.name):
+                    _share(run, cfg.name, [f])
+            m, (tok, _, planner, _) = pipeline(cfg)
+            row = {k: m["eval"].get(k) for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward")}
+            if cfg.plan_text and cfg.policy != "instruction":   # planner + oracle actor: words alone
+                ev = evaluate(System(system, cfg, tok, planner, "oracle", text=True, image=False),
+                              episodes=cfg.eval_episodes)
+                row["oracle_actor"] = {"sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"]}
+            row.update(_heldout_row(m, cfg))
+            row["seconds"] = m["seconds"]["total"]
+            if "dagger_rollouts" in m:   # train-seed SR of the system each DAgger round rolled out
+                row["dagger_rollouts"] = m["dagger_rollouts"]
+            runs[key] = row
+            _write_table(res, out_path)
+    return _write_table(res, out_path)
+
+
+def _heldout_row(m, cfg):
+    """A table row's held-out (V) measurements, from the last planner and policy stages of a run."""
+    row = {}
+    last = [v for k, v in m["stages"].items() if k.startswith("planner_")]
+    if last and "fdm_psnr" in last[-1]:
+        row["next_state"] = {"psnr": last[-1]["fdm_psnr"], "ssim": last[-1].get("fdm_ssim")}
+    if last and "plan_exact" in last[-1]:
+        row["plan_exact"] = last[-1]["plan_exact"]
+    pol = [v for k, v in m["stages"].items() if k.startswith("policy_")][-1]   # the last (DAgger) round's
+    row["policy"] = {"mode": cfg.policy, "pick_acc": pol["pick_acc"], "place_acc": pol["place_acc"]}
+    row["heldout_tasks"] = pol.get("heldout_tasks")   # None: measured on the first held-out rows (old runs)
+    return row
+
+
+def _finished(name):
+    path = os.path.join("runs", name, "metrics.json")
+    return os.path.exists(path) and "eval" in json.load(open(path))
+
+
+def shared_stages(table, system, cfg, ref_cfg, ref_run):
+    """(run, file) pairs a table's system starts from: the reference's data, tokenizer and semantic encoder,
+    its policy when every field a policy depends on matches, and the stages SHARES names."""
+    same_policy = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in POLICY_FIELDS)
+    same_semantic = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in SEMANTIC_FIELDS)
+    files = ["demos.npz", "tokenizer.pt", *["semantic.pt"] * same_semantic, *["policy_multimodal.pt"] * same_policy,
+             *SHARES.get(system, ())]
+    return [(f"{table}_s{cfg.seed}_{f.split('/')[0]}", f.split("/")[1]) if "/" in f else (ref_run, f) for f in files]
+
+
+def _run_with_config(cfg):
+    """A finished run directory trained with cfg in every field but the name, or None."""
+    for name in sorted(os.listdir("runs")) if os.path.isdir("runs") else []:
+        path = os.path.join("runs", name, "metrics.json")
+        if name != cfg.name and _finished(name):
+            if config_from_dict({**json.load(open(path)).get("config", {}), "name": cfg.name}) == config_from_dict(asdict(cfg)):
+                return name
+    return None
+
+
+def _share(src, dst, files):
+    """Start run `dst` from run `src`'s files for stages trained identically (the pipeline then skips them)."""
+    os.makedirs(os.path.join("runs", dst), exist_ok=True)
+    for f in files:
+        a, b = os.path.join("runs", src, f), os.path.join("runs", dst, f)
+        if os.path.exists(a) and not os.path.exists(b):
+            shutil.copy(a, b)
+
+
+def compressibility(base, out_path="results/compressibility.json"):
+    """App. B.1 (DDPO's sanity check of the RL term): RSFT with the JPEG (in)compressibility reward instead of
+    the dynamic reward, from the same SFT checkpoint as run `base.name`; held-out JPEG size of greedy subgoals
+    along the way. The dynamic-reward run (trained again here, so that all three curves share one probe) is the control."""
+    res = {"command": "python evlp.py compressibility", "machine": machine(), "runs": {}}
+    for reward in ("dynamic", "compress", "incompress"):
+        cfg = replace(base, name=f"{base.name}_{reward}", reward=reward)
+        _share(base.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt",
+                                     "planner_sft.pt", f"policy_{base.policy}.pt"])
+        m, _ = pipeline(cfg)
+        st = m["stages"]["planner_rsft"]
+        res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
+                               "sr_mean": m["eval"]["sr_mean"], "subgoal_reward": st.get("subgoal_reward")}
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    for r, v in res["runs"].items():
+        c = v["heldout_curve"]
+        print(f"{r:11s} held-out JPEG kB {c[0][1]['jpeg_kb']:.2f} -> {c[-1][1]['jpeg_kb']:.2f}, "
+              f"dynamic reward {c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}, SR {v['sr_mean']:.3f}")
+    return res
+
+
+def _write_table(res, out_path):
+    """Aggregate the finished runs into {system: {family: {mean, std}}} over the seeds each has."""
+    res["systems"], res["oracle_actor"] = {}, {}
+    for system in dict.fromkeys(k.split("/")[0] for k in res["runs"]):
+        rows = [r for k, r in res["runs"].items() if k.split("/")[0] == system]
+        for out, get in ((res["systems"], lambda r: r), (res["oracle_actor"], lambda r: r.get("oracle_actor"))):
+            rs = [get(r) for r in rows if get(r)]
+            if rs:
+                out[system] = {f: {"mean": float(np.mean([r["sr_family"][f] for r in rs])),
+                                   "std": float(np.std([r["sr_family"][f] for r in rs])), "n_seeds": len(rs)}
+                               for f in envs.FAMILIES}
+                sr = [r["sr_mean"] for r in rs]
+                out[system]["mean"] = {"mean": float(np.mean(sr)), "std": float(np.std(sr)), "n_seeds": len(rs)}
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    print_table(res)
+    return res
+
+
+def print_table(res):
+    for title, rows in (("closed-loop SR, learned policy", res["systems"]), ("planner + oracle actor SR", res["oracle_actor"])):
+        if not rows:
+            continue
+        print(f"\n{title} ({res['eval_episodes']} test episodes per task; mean +- std over seeds)")
+        print(f"{'system':18s}" + "".join(f"{f:>14s}" for f in [*envs.FAMILIES, "mean"]))
+        for system, fam in rows.items():
+            print(f"{system:18s}" + "".join(f"{fam[f]['mean']:8.3f}+-{fam[f]['std']:.2f}" for f in [*envs.FAMILIES, "mean"])
+                  + f"  ({fam['mean']['n_seeds']} seeds)")
+
+
+def _rss_mb():
+    """Current resident memory of this process (Linux /proc; the peak elsewhere)."""
+    try:
+        return int(open("/proc/self/statm").read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2 ** 20
+    except OSError:
+        import resource
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def soak(repeats=3, out_path="results/soak.json"):
+    """python evlp.py soak: the quick pipeline `repeats` times in one process, from scratch each time;
+    reports current and peak RSS after each run (a leak shows as RSS growing run after run)."""
+    import gc
+    import resource
+    res = {"command": "python evlp.py soak", "runs": []}
+    for i in range(repeats):
+        cfg = replace(quick(Config()), name="soak")
+        shutil.rmtree(os.path.join("runs", cfg.name), ignore_errors=True)
+        t0 = time.perf_counter()
+        m, _ = pipeline(cfg, progress=False)
+        gc.collect()
+        res["runs"].append({"seconds": time.perf_counter() - t0, "sr_mean": m["eval"]["sr_mean"], "rss_mb": _rss_mb(),
+                            "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024})
+        print(f"soak run {i + 1}/{repeats}: {res['runs'][-1]}")
+    res["rss_growth_mb"] = res["runs"][-1]["rss_mb"] - res["runs"][0]["rss_mb"]
+    res["same_result_each_run"] = len({r["sr_mean"] for r in res["runs"]}) == 1
+    shutil.rmtree(os.path.join("runs", "soak"), ignore_errors=True)
+    os.makedirs(os.path.dirname(out_path), exist_ok=True)
+    json.dump(res, open(out_path, "w"), indent=1)
+    return res
