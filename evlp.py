@@ -93,6 +93,7 @@ class Config:
     generate: bool = True           # False = "w/o Gen": language planner only
     plan_text: bool = True          # False = visual planner only (subgoal images, no text)
     ar: bool = False                # True = EVLP-AR: autoregressive image tokens with a KV cache
+    query_from_image: bool = False  # not in the paper: each query starts from x_t's token at its position (a copy prior)
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
     policy_steps: int = 600         # policy training steps
@@ -447,10 +448,12 @@ class EVLP(nn.Module):
             kinds += [-1] * ids.shape[1]
         return torch.cat(parts, 1), kinds, torch.cat(valid, 1)
 
-    def _image_inputs(self, B, prev_targets=None):
-        """Query block (one-pass) or, for AR, [<img-bos>, embedded positions 0..N-2] (causal)."""
+    def _image_inputs(self, B, prev_targets=None, frame=None):
+        """Query block (one-pass) or, for AR, [<img-bos>, embedded positions 0..N-2] (causal). frame: x_t's
+        context tokens (B, N, d), added to the queries under query_from_image."""
         if not self.cfg.ar:
-            return self.queries.expand(B, -1, -1) + self.grid_pos, [99] * self.cfg.n_pos
+            q = self.queries + (frame if self.cfg.query_from_image else self.grid_pos)
+            return q.expand(B, -1, -1), [99] * self.cfg.n_pos
         emb = self._embed_sub(prev_targets[:, :-1])
         x = torch.cat([self.img_bos.expand(B, 1, -1), emb], 1) + self.grid_pos
         return x, [-1] * self.cfg.n_pos
@@ -480,7 +483,7 @@ class EVLP(nn.Module):
         x, kinds, valid = self.context(images, task, instr, act_in)
         n_ctx = x.shape[1]
         if want_image:
-            q, qk = self._image_inputs(x.shape[0], image_targets)
+            q, qk = self._image_inputs(x.shape[0], image_targets, x[:, :self.cfg.n_pos])
             x, kinds = torch.cat([x, q], 1), kinds + qk
             valid = torch.cat([valid, torch.ones(q.shape[:2], dtype=torch.bool, device=q.device)], 1)
         h = self.run(x, kinds, valid)
@@ -496,7 +499,7 @@ class EVLP(nn.Module):
         B, dev = images.shape[0], images.device
         task = torch.full((B, 1), VOCAB.stoi["<plan>"], device=dev)
         x, kinds, valid = self.context([images], task, instr)
-        cache = {}
+        frame, cache = x[:, :self.cfg.n_pos], {}
         act = None
         if text:
             tok = torch.full((B, 1), VOCAB.bos, device=dev)
@@ -519,7 +522,7 @@ class EVLP(nn.Module):
             x0, k0, v0 = x[:, :0], [], valid[:, :0]
         if self.cfg.ar:
             return act, self._ar_sample(x0, k0, v0, cache, B, k, greedy)
-        q, qk = self._image_inputs(B)
+        q, qk = self._image_inputs(B, frame=frame)
         ones = torch.ones(q.shape[:2], dtype=torch.bool, device=dev)
         h = self.run(torch.cat([x0, q], 1), k0 + qk, torch.cat([v0, ones], 1), cache)
         ids, _ = onepass_sample(self.image_logits(h[:, -self.cfg.n_pos:]), k, greedy)
@@ -858,7 +861,7 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
     "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "head_bits"),
     "semantic": ("image_size", "tok_down", "sem_dim"),
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "adapter_kernel", "head_bits", "d_model",
-                "n_layer", "n_head", "use_semantic", "use_spatial", "ar"),
+                "n_layer", "n_head", "use_semantic", "use_spatial", "ar", "query_from_image"),
     "policy": ("image_size", "policy_width"),
 }
 

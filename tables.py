@@ -39,8 +39,9 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_no_last": dict(sft_steps=3600, policy_steps=1800, rsft_steps=0),   # the SFT checkpoint itself
         "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
     },
-    "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens?
+    "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
+        "query_xt": dict(query_from_image=True),   # ... or when each query starts from x_t's token (a copy prior)
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically

@@ -389,6 +389,18 @@ def test_one_pass_k_samples_cost_exactly_one_backbone_forward(parts):
     assert len(calls) == 1 + cfg.n_pos, "AR needs the prefix plus one forward per image position"
 
 
+@pytest.mark.parametrize("query_from_image", [False, True])
+def test_plan_matches_teacher_forced_forward_one_pass(parts, query_from_image):
+    cfg, D, tok, sem = parts
+    torch.manual_seed(3)
+    model = evlp.EVLP(evlp.replace(cfg, query_from_image=query_from_image), tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(3))
+    act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=True)
+    act_in = torch.cat([torch.full((3, 1), evlp.VOCAB.bos), act[:, :-1]], 1)
+    _, logits = model([b["x_t"]], evlp._task(3, "<plan>", "cpu"), b["instr"], act_in, image_targets=ids[:, 0])
+    assert torch.equal(logits.argmax(-1), ids[:, 0]), "plan() and the training forward build different queries"
+
+
 def test_image_logprob_equals_naive_loop():
     torch.manual_seed(0)
     logits = torch.randn(2, 5, 3, 7)
