@@ -183,6 +183,25 @@ def letter_probe(r):
     return out
 
 
+def pretrain_signal(r):
+    out = ["### Does dynamic pretraining beat trivial baselines? `python experiments/pretrain_signal.py` "
+           "(`results/pretrain_signal.json`)",
+           "The IDM + FDM stage (Sec. 2.2) trained alone from a run's tokenizer and semantic encoder, measured on 256 held-out "
+           "transitions (all 20 tasks) along one cosine schedule. Token accuracy is per 8-bit sub-id; `changed` / `unchanged`: "
+           "the tokens that differ / agree between x_t and x_t+1.", ""]
+    for key, v in r.items():
+        b = v["baselines"]
+        out += [f"`{v['command']}` ({v['seconds']:.0f} s). Baselines: most frequent action {f(b['idm_most_frequent'])}; "
+                f"copying x_t {f(b['copy_xt_psnr'], 2)} dB, its tokens decoded {f(b['copy_xt_tokens_psnr'], 2)} dB, token "
+                f"accuracy {f(b['copy_xt_token_acc'])}; the true next tokens decoded {f(b['true_next_tokens_psnr'], 2)} dB.", "",
+                header("step", "IDM exact", "IDM words", "FDM PSNR", "FDM tokens", "changed", "unchanged")]
+        for step, m in v["curve"]:
+            out.append(row(step, f(m["idm_exact"]), f(m["idm_word_acc"]), f(m["fdm_psnr"], 2), f(m["fdm_token_acc"]),
+                           f(m["fdm_token_acc_changed"]), f(m["fdm_token_acc_unchanged"])))
+        out.append("")
+    return out[:-1]
+
+
 def swap(r):
     out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
@@ -251,7 +270,8 @@ def report():
         return fn(r) if r is not None else []
     parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
-             section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+             section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
+             section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)

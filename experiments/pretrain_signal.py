@@ -1,0 +1,84 @@
+"""python experiments/pretrain_signal.py: when does IDM + FDM pretraining (Sec. 2.2, Eq. 1-2) beat trivial baselines?
+
+Trains the pretraining stage alone for --steps (one cosine schedule over all of them) on runs/<run>'s demos with its
+tokenizer and semantic encoder, and measures 9 times on 256 held-out transitions spread over all 20 tasks: IDM exact
+match and word accuracy (teacher-forced), FDM next-frame PSNR and sub-token accuracy, split into the tokens that
+change between x_t and x_t+1 and those that do not. Baselines: the most frequent action; copying x_t (pixels, and
+its tokens decoded, which is what a perfect copy by the planner would give). Writes results/pretrain_signal.json.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+import evlp  # noqa: E402
+
+
+@torch.no_grad()
+def measure(model, tok, b, cfg, copy_targets):
+    model.eval()
+    n = len(b["x_t"])
+    act, _ = model([b["x_t"], b["x_next"]], evlp._task(n, "<idm>", "cpu"), act_in=b["act_in"], want_image=False)
+    pred, valid = act.argmax(-1), b["act"] != evlp.VOCAB.pad
+    truth = [evlp.VOCAB.decode(a) for a in b["act"].tolist()]
+    hits = [evlp.VOCAB.decode(p) == t for p, t in zip(pred.tolist(), truth)]
+    _, img = model([b["x_t"]], evlp._task(n, "<fdm>", "cpu"), act_in=b["act_in"], image_targets=b["tgt_next"])
+    ok, changed = img.argmax(-1) == b["tgt_next"], copy_targets != b["tgt_next"]
+    gen = evlp.to_u8(tok.decode(evlp.targets_to_ids(img.argmax(-1), cfg)))
+    model.train()
+    return {"idm_exact": float(np.mean(hits)), "idm_word_acc": float((pred == b["act"])[valid].float().mean()),
+            "idm_exact_family": evlp.per_family(hits, b["task"]),
+            "fdm_psnr": float(evlp.psnr(gen, evlp.to_u8(b["x_next"])).mean()), "fdm_token_acc": float(ok.float().mean()),
+            "fdm_token_acc_changed": float(ok[changed].float().mean()), "fdm_token_acc_unchanged": float(ok[~changed].float().mean())}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", default="default", help="runs/<run> gives the demos, tokenizer and semantic encoder")
+    ap.add_argument("--steps", type=int, default=1200)
+    ap.add_argument("--query_from_image", action="store_true", help="the copy-prior queries (evlp.Config)")
+    ap.add_argument("--out", default="results/pretrain_signal.json")
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    evlp.set_seed(0)
+    cfg = replace(evlp.Config(), name=args.run, pretrain_steps=args.steps, query_from_image=args.query_from_image)
+    tok, sem = evlp.Tokenizer(cfg).eval(), evlp.SemanticEncoder(cfg).eval()
+    evlp.load_ckpt(f"runs/{args.run}/tokenizer.pt", {"tokenizer": tok}, cfg, "tokenizer")
+    evlp.load_ckpt(f"runs/{args.run}/semantic.pt", {"semantic": sem}, cfg, "semantic")
+    tok.requires_grad_(False)
+    sem.requires_grad_(False)
+    D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(f"runs/{args.run}/demos.npz")))
+    D, V = evlp.add_image_targets(D, tok, cfg), evlp.add_image_targets(V, tok, cfg)
+    b = evlp.heldout_batch(V, 256)
+    copy_targets = evlp.ids_to_targets(tok.encode(b["x_t"]), cfg)
+    truth = [evlp.VOCAB.decode(a) for a in b["act"].tolist()]
+    x_n = evlp.to_u8(b["x_next"])
+    baselines = {"idm_most_frequent": max(truth.count(t) for t in set(truth)) / len(truth),
+                 "copy_xt_psnr": float(evlp.psnr(evlp.to_u8(b["x_t"]), x_n).mean()),
+                 "copy_xt_tokens_psnr": float(evlp.psnr(evlp.to_u8(tok.decode(tok.encode(b["x_t"]))), x_n).mean()),
+                 "copy_xt_token_acc": float((copy_targets == b["tgt_next"]).float().mean()),
+                 "true_next_tokens_psnr": float(evlp.psnr(evlp.to_u8(tok.decode(evlp.targets_to_ids(b["tgt_next"], cfg))), x_n).mean())}
+    print("baselines", {k: round(v, 3) for k, v in baselines.items()})
+    model = evlp.EVLP(cfg, tok, sem)
+    t0 = time.perf_counter()
+    out = evlp.train_planner(cfg, model, D, "pretrain", args.steps, probe=lambda: measure(model, tok, b, cfg, copy_targets))
+    for s, m in out["heldout_curve"]:
+        print(f"step {s:5d}", {k: round(v, 3) for k, v in m.items() if not isinstance(v, dict)})
+    flag = " --query_from_image" if args.query_from_image else ""
+    res = json.load(open(args.out)) if os.path.exists(args.out) else {}
+    res[f"{args.run}{'_query_xt' if args.query_from_image else ''}_{args.steps}"] = {
+        "command": f"python experiments/pretrain_signal.py --run {args.run} --steps {args.steps}{flag}",
+        "machine": evlp.machine(), "seconds": time.perf_counter() - t0, "baselines": baselines,
+        "curve": out["heldout_curve"], "loss": out["loss"][::10]}
+    json.dump(res, open(args.out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
