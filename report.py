@@ -156,8 +156,10 @@ def dagger(r):
 def vision(r):
     return runs_table(r, "Can the planner read letters? (not in the paper)",
                       "The default against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
-                      "so that every letter glyph lies whole inside some position's window; same demos, tokenizer, semantic "
-                      "encoder and policy, its own pretraining, SFT and RSFT.")
+                      "so that every letter glyph lies whole inside some position's window, and against one-pass queries that "
+                      "start from x_t's context token at their position instead of from the learnable query alone "
+                      "(`--query_from_image true`, a copy prior the paper does not have); same demos, tokenizer, semantic "
+                      "encoder and policy, each its own pretraining, SFT and RSFT.")
 
 
 def word_errors(r):
