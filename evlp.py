@@ -1138,8 +1138,10 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     truth = [VOCAB.decode(a) for a in b["act"].tolist()]
     if cfg.idm:
         act, _ = model([b["x_t"], b["x_next"]], _task(n, "<idm>", cfg.device), act_in=b["act_in"], want_image=False)
-        pred = [VOCAB.decode(a) for a in act.argmax(-1).tolist()]   # teacher-forced argmax
-        out["idm_exact"] = float(np.mean([p == t for p, t in zip(pred, truth)]))
+        pred, valid = act.argmax(-1), b["act"] != VOCAB.pad               # teacher-forced argmax
+        hits = [VOCAB.decode(a) == t for a, t in zip(pred.tolist(), truth)]
+        out["idm_exact"], out["idm_exact_family"] = float(np.mean(hits)), per_family(hits, b["task"])
+        out["idm_word_acc"] = float((pred == b["act"])[valid].float().mean())
         common = max(set(truth), key=truth.count)
         out["idm_most_frequent_baseline"] = float(np.mean([t == common for t in truth]))
     if cfg.generate and cfg.fdm:
@@ -1147,7 +1149,11 @@ def planner_metrics(model, tok, V, cfg, reward=True):
         gen = to_u8(tok.decode(targets_to_ids(img.argmax(-1), cfg)))
         out["fdm_psnr"], out["copy_xt_psnr"] = float(psnr(gen, x_n).mean()), float(psnr(x_t, x_n).mean())
         out["fdm_ssim"] = float(ssim(gen, x_n).mean())
-        out["fdm_token_acc"] = float((img.argmax(-1) == b["tgt_next"]).float().mean())
+        ok = img.argmax(-1) == b["tgt_next"]
+        changed = ids_to_targets(tok.encode(b["x_t"]), cfg) != b["tgt_next"]   # the sub-ids a copy of x_t gets wrong
+        out["fdm_token_acc"] = float(ok.float().mean())
+        out["fdm_token_acc_changed"] = float(ok[changed].float().mean())
+        out["fdm_token_acc_unchanged"] = float(ok[~changed].float().mean())
     act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=cfg.plan_text, image=cfg.generate)
     if act is not None:
         hits = [VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)]

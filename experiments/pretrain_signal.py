@@ -13,7 +13,6 @@ import sys
 import time
 from dataclasses import replace
 
-import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -21,22 +20,8 @@ import envs  # noqa: E402
 import evlp  # noqa: E402
 
 
-@torch.no_grad()
-def measure(model, tok, b, cfg, copy_targets):
-    model.eval()
-    n = len(b["x_t"])
-    act, _ = model([b["x_t"], b["x_next"]], evlp._task(n, "<idm>", "cpu"), act_in=b["act_in"], want_image=False)
-    pred, valid = act.argmax(-1), b["act"] != evlp.VOCAB.pad
-    truth = [evlp.VOCAB.decode(a) for a in b["act"].tolist()]
-    hits = [evlp.VOCAB.decode(p) == t for p, t in zip(pred.tolist(), truth)]
-    _, img = model([b["x_t"]], evlp._task(n, "<fdm>", "cpu"), act_in=b["act_in"], image_targets=b["tgt_next"])
-    ok, changed = img.argmax(-1) == b["tgt_next"], copy_targets != b["tgt_next"]
-    gen = evlp.to_u8(tok.decode(evlp.targets_to_ids(img.argmax(-1), cfg)))
-    model.train()
-    return {"idm_exact": float(np.mean(hits)), "idm_word_acc": float((pred == b["act"])[valid].float().mean()),
-            "idm_exact_family": evlp.per_family(hits, b["task"]),
-            "fdm_psnr": float(evlp.psnr(gen, evlp.to_u8(b["x_next"])).mean()), "fdm_token_acc": float(ok.float().mean()),
-            "fdm_token_acc_changed": float(ok[changed].float().mean()), "fdm_token_acc_unchanged": float(ok[~changed].float().mean())}
+KEYS = ("idm_exact", "idm_word_acc", "idm_exact_family", "fdm_psnr", "fdm_token_acc", "fdm_token_acc_changed",
+        "fdm_token_acc_unchanged")
 
 
 def main():
@@ -68,7 +53,8 @@ def main():
     print("baselines", {k: round(v, 3) for k, v in baselines.items()})
     model = evlp.EVLP(cfg, tok, sem)
     t0 = time.perf_counter()
-    out = evlp.train_planner(cfg, model, D, "pretrain", args.steps, probe=lambda: measure(model, tok, b, cfg, copy_targets))
+    probe = lambda: {k: v for k, v in evlp.planner_metrics(model, tok, V, cfg, reward=False).items() if k in KEYS}
+    out = evlp.train_planner(cfg, model, D, "pretrain", args.steps, probe=probe)
     for s, m in out["heldout_curve"]:
         print(f"step {s:5d}", {k: round(v, 3) for k, v in m.items() if not isinstance(v, dict)})
     flag = " --query_from_image" if args.query_from_image else ""
