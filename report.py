@@ -266,11 +266,53 @@ def soak(r):
             f"same result each run: {r['same_result_each_run']}."]
 
 
+def targets():
+    """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
+    p, b, t1 = load("pipeline_default.json"), load("bench.json"), load("table1.json")
+    if p is None or b is None:
+        return []
+    ok = lambda c: "yes" if c else "**no**"
+    st, ev, sec = p["stages"], p["eval"], p["seconds"]
+    tok, pre = st["tokenizer"], st["planner_pretrain"]
+    tables = {n: load(f"{n}.json") for n in ("table1", "ablations", "budget", "vision", "dagger")}
+    runs = [(f"{n} {k}", v) for n, r in tables.items() if r for k, v in r["runs"].items()]
+    best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
+    n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
+    growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
+    quick = load("pipeline_quick.json")
+    rows = [
+        ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
+        *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
+            ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
+        ("EVLP RSFT closed-loop SR, default config", ">= 0.90 mean, every family >= 0.80", f"{ev['sr_mean']:.3f} (lowest family "
+         f"{min(ev['sr_family'].values()):.2f})", ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
+        ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
+         ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
+        ("table 1 training seeds", ">= 3", str(len(t1["seeds"])) if t1 else "0", ok(t1 and len(t1["seeds"]) >= 3), "table1.json"),
+        ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
+         ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
+        ("SigLIP stand-in: caption top-1 of 64", ">= 0.90", f(st["semantic"]["retrieval_top1"]),
+         ok(st["semantic"]["retrieval_top1"] >= 0.9), "pipeline_default.json"),
+        ("IDM after pretraining vs most frequent action", "above", f"{f(pre.get('idm_exact'))} vs {f(pre.get('idm_most_frequent_baseline'))}",
+         ok(pre.get("idm_exact", 0) > pre.get("idm_most_frequent_baseline", 1)), "pipeline_default.json"),
+        ("FDM after pretraining vs copying x_t (PSNR)", "above", f"{f(pre.get('fdm_psnr'), 2)} vs {f(pre.get('copy_xt_psnr'), 2)} dB",
+         ok(pre.get("fdm_psnr", 0) > pre.get("copy_xt_psnr", 99)), "pipeline_default.json"),
+        ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), "bench.json"),
+        ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
+         f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), "bench.json"),
+        ("AR / one-pass grows with N", "growing", ", ".join(f"N={n}: {v:.1f}x" for n, v in sorted(n_ar.items())), ok(growing), "bench.json"),
+        ("world steps/s with rendering", ">= 1000", f"{b['env_env_steps_per_s']:.0f}", ok(b["env_env_steps_per_s"] >= 1000), "bench.json"),
+        ("dynamic reward per triple", "<= 1 ms", f"{b['reward_ms']:.2f} ms", ok(b["reward_ms"] <= 1), "bench.json")]
+    where = machine(p) if machine(p) == machine(b) else f"{machine(p)} for the pipeline, {machine(b)} for the bench"
+    return ["### Targets at a glance", f"Each measured value is read from the results file named beside it (timings: {where}).", "",
+            header("target", "wanted", "measured", "met", "file"), *[row(*r) for r in rows]]
+
+
 def report():
     def section(fn, name):   # a section is left out until the command that writes its file has run
         r = load(name)
         return fn(r) if r is not None else []
-    parts = [world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
+    parts = [targets(), world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
              section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
