@@ -302,6 +302,7 @@ def targets():
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), "bench.json"),
         ("AR / one-pass grows with N", "growing", ", ".join(f"N={n}: {v:.1f}x" for n, v in sorted(n_ar.items())), ok(growing), "bench.json"),
         ("world steps/s with rendering", ">= 1000", f"{b['env_env_steps_per_s']:.0f}", ok(b["env_env_steps_per_s"] >= 1000), "bench.json"),
+        ("demo collection, episodes/s", ">= 50", f"{b['env_collect_episodes_per_s']:.0f}", ok(b["env_collect_episodes_per_s"] >= 50), "bench.json"),
         ("dynamic reward per triple", "<= 1 ms", f"{b['reward_ms']:.2f} ms", ok(b["reward_ms"] <= 1), "bench.json")]
     where = machine(p) if machine(p) == machine(b) else f"{machine(p)} for the pipeline, {machine(b)} for the bench"
     return ["### Targets at a glance", f"Each measured value is read from the results file named beside it (timings: {where}).", "",
