@@ -1615,9 +1615,9 @@ def _device(name):
 def main(argv=None):
     import tables   # the paper's tables live beside the method (tables.py imports this module)
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
-    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", *tables.TABLES])
+    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", "fig6", *tables.TABLES])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
-    ap.add_argument("--seeds", default="0,1,2", help=f"table commands ({', '.join(tables.TABLES)}): training seeds")
+    ap.add_argument("--seeds", default="0,1,2", help=f"table commands ({', '.join(tables.TABLES)}) and fig6: training seeds")
     ap.add_argument("--systems", default=None, help="table commands: only these systems (comma-separated)")
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
@@ -1629,6 +1629,8 @@ def main(argv=None):
         return tables.soak()
     if args.command == "compressibility":
         return tables.compressibility(_config_from_args(args))
+    if args.command == "fig6":
+        return tables.fig6(_config_from_args(args), seeds=[int(s) for s in args.seeds.split(",")])
     if args.command in tables.TABLES:
         systems = args.systems.split(",") if args.systems else None
         if systems and not set(systems) <= set(tables.TABLES[args.command]):

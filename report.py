@@ -204,6 +204,20 @@ def pretrain_signal(r):
     return out[:-1]
 
 
+def fig6(r):
+    out = [f"### RSFT vs SFT on held-out data, Fig. 6: `{r['command']} --seeds "
+           f"{','.join(sorted({k.split('seed')[1] for k in r['runs']}))}` (`results/fig6.json`, `results/fig6.png`)",
+           "From each seed's default run, its SFT checkpoint trained 200 more steps two ways: RSFT (Eq. 5, the dynamic reward) "
+           "and SFT only; the held-out dynamic reward of greedy subgoals (128 transitions over all 20 tasks) is probed 9 times "
+           f"along the way. Closed loop: {r['eval_episodes']} test episodes per task, the run's multimodal policy.", "",
+           header("run", "from", "held-out reward, start -> end", "best probe", "held-out plan exact", "subgoal PSNR", *FAMILIES, "SR")]
+    for k, v in sorted(r["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
+        c = [x["dynamic"] for _, x in v["heldout_curve"]]
+        out.append(row(k, f"`{v['from']}`", f"{c[0]:.3f} -> {c[-1]:.3f}", f"{max(c):.3f}", f(v["plan_exact"]),
+                       f(v["subgoal_psnr"], 2), *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"])))
+    return out
+
+
 def swap(r):
     out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
@@ -317,7 +331,7 @@ def report():
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
              section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
-             section(compressibility, "compressibility.json"),
+             section(compressibility, "compressibility.json"), section(fig6, "fig6.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 

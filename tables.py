@@ -1,7 +1,7 @@
 """The paper's tables as experiments over `evlp` runs: systems x training seeds, resumable.
 
 `python evlp.py table1 | ablations | budget | dagger | vision` (run_table), `python evlp.py compressibility`
-(App. B.1) and `python evlp.py soak` land here. Each system is a set of `evlp.Config` overrides (TABLES); a
+(App. B.1), `python evlp.py fig6` and `python evlp.py soak` land here. Each system is a set of `evlp.Config` overrides (TABLES); a
 system starts from the reference system's stages that it would train identically (SHARES), so a table costs
 only what differs. Every system x seed result is written to results/<table>.json as it finishes.
 """
@@ -131,13 +131,17 @@ def shared_stages(table, system, cfg, ref_cfg, ref_run):
     return [(f"{table}_s{cfg.seed}_{f.split('/')[0]}", f.split("/")[1]) if "/" in f else (ref_run, f) for f in files]
 
 
+def _same_config(name, cfg):
+    """Was run `name` trained with cfg in every field but the name?"""
+    stored = json.load(open(os.path.join("runs", name, "metrics.json"))).get("config", {})
+    return config_from_dict({**stored, "name": cfg.name}) == config_from_dict(asdict(cfg))
+
+
 def _run_with_config(cfg):
-    """A finished run directory trained with cfg in every field but the name, or None."""
+    """Another finished run directory trained with cfg in every field but the name, or None."""
     for name in sorted(os.listdir("runs")) if os.path.isdir("runs") else []:
-        path = os.path.join("runs", name, "metrics.json")
-        if name != cfg.name and _finished(name):
-            if config_from_dict({**json.load(open(path)).get("config", {}), "name": cfg.name}) == config_from_dict(asdict(cfg)):
-                return name
+        if name != cfg.name and _finished(name) and _same_config(name, cfg):
+            return name
     return None
 
 
@@ -170,6 +174,55 @@ def compressibility(base, out_path="results/compressibility.json"):
         print(f"{r:11s} held-out JPEG kB {c[0][1]['jpeg_kb']:.2f} -> {c[-1][1]['jpeg_kb']:.2f}, "
               f"dynamic reward {c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}, SR {v['sr_mean']:.3f}")
     return res
+
+
+def fig6(base, seeds=(0,), out_path="results/fig6.json"):
+    """Fig. 6: held-out dynamic reward along the last planner stage, RSFT (Eq. 5) against as many SFT-only steps,
+    both from the SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any
+    finished run with that config, e.g. a table's reference). Each pair is also evaluated in closed loop."""
+    res = json.load(open(out_path)) if os.path.exists(out_path) else {}
+    res.update({"command": "python evlp.py fig6", "machine": machine(), "eval_episodes": base.eval_episodes})
+    runs = res.setdefault("runs", {})
+    for seed in seeds:
+        ref = replace(base, seed=seed)
+        src = ref.name if _finished(ref.name) and _same_config(ref.name, ref) else _run_with_config(ref)
+        if src is None:
+            raise SystemExit(f"fig6: no finished run with the config of seed {seed}; train it first "
+                             f"(`python evlp.py --seed {seed} --name <name>`)")
+        for kind in ("rsft", "sft"):
+            key, cfg = f"{kind}/seed{seed}", replace(ref, name=f"fig6_s{seed}_{kind}", rl=kind == "rsft")
+            if key in runs:
+                continue
+            _share(src, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt",
+                                   f"policy_{cfg.policy}.pt"])
+            m, _ = pipeline(cfg)
+            st = m["stages"]["planner_rsft" if kind == "rsft" else "planner_sft_more"]
+            runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
+                         "plan_exact": st.get("plan_exact"), "subgoal_reward": st.get("subgoal_reward"),
+                         "subgoal_psnr": st.get("subgoal_psnr"), "sr_mean": m["eval"]["sr_mean"],
+                         "sr_family": m["eval"]["sr_family"], "valid": m["eval"].get("valid")}
+            os.makedirs(os.path.dirname(out_path), exist_ok=True)
+            json.dump(res, open(out_path, "w"), indent=1)
+    _plot_fig6(res, out_path.replace(".json", ".png"))
+    for k, v in sorted(res["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
+        c = v["heldout_curve"]
+        print(f"{k:12s} held-out dynamic reward {c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}, "
+              f"plan exact {v['plan_exact']:.3f}, SR {v['sr_mean']:.3f}")
+    return res
+
+
+def _plot_fig6(res, path):
+    from matplotlib.figure import Figure   # no pyplot: leaves a notebook's backend alone
+    fig = Figure(figsize=(5, 3.4))
+    ax = fig.subplots()
+    for k, v in sorted(res["runs"].items()):
+        c = v["heldout_curve"]
+        ax.plot([s for s, _ in c], [x["dynamic"] for _, x in c], "o-" if k.startswith("rsft") else "s--",
+                label=k.replace("rsft/", "RSFT, ").replace("sft/", "SFT only, "))
+    ax.set(xlabel="step of the last planner stage", ylabel="held-out dynamic reward", title="Fig. 6 analog")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
 
 
 def _write_table(res, out_path):

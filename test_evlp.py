@@ -680,6 +680,24 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
+def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_and_resumes(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = evlp.replace(tiny_cfg(), name="src", eval_episodes=1, episodes=2)
+    evlp.pipeline(cfg, progress=False)
+    out = str(tmp_path / "fig6.json")
+    res = tables.fig6(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)   # finds runs/src by its config
+    rsft, sft = res["runs"]["rsft/seed0"], res["runs"]["sft/seed0"]
+    assert rsft["from"] == sft["from"] == "src" and len(rsft["train_reward"]) == cfg.rsft_steps and not sft["train_reward"]
+    assert [s for s, _ in rsft["heldout_curve"]] == [s for s, _ in sft["heldout_curve"]] and rsft["heldout_curve"][0][0] == 0
+    same = lambda a, b: open(a, "rb").read() == open(b, "rb").read()
+    assert same("runs/src/planner_sft.pt", "runs/fig6_s0_rsft/planner_sft.pt") and os.path.exists(out.replace(".json", ".png"))
+    assert os.path.exists("runs/fig6_s0_sft/planner_sft_more.pt") and not os.path.exists("runs/fig6_s0_sft/planner_rsft.pt")
+    monkeypatch.setattr(tables, "pipeline", lambda *a, **k: pytest.fail("a finished fig6 run was trained again"))
+    assert tables.fig6(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)["runs"] == json.loads(json.dumps(res["runs"]))
+    with pytest.raises(SystemExit, match="seed 1"):
+        tables.fig6(evlp.replace(cfg, name="default"), seeds=(1,), out_path=out)
+
+
 def test_tables_share_a_stage_only_when_it_would_train_identically():
     base = evlp.Config()
     share = lambda table, system: tables.shared_stages(table, system, evlp.replace(base, **tables.TABLES[table][system]), base, "ref")
