@@ -218,6 +218,20 @@ def fig6(r):
     return out
 
 
+def subgoal_regions(r):
+    keys = ("reward", "psnr", "label_regions", "gen_regions", "matched_regions", "matched_iou", "every_real_change_matched",
+            "more_changes_than_real", "no_change_imagined")
+    out = [f"### Algorithm 1's parts of the subgoals: `{r['command']}` (`results/subgoal_regions.json`)",
+           "Greedy subgoals on 256 held-out demo states (all 20 tasks): mean dynamic reward and PSNR, the change regions of the "
+           "real step (label) and of the imagined one (gen), the Hungarian matches and their IoU, how often every real change "
+           "is matched, how often the subgoal shows more changes than the real step, or none. `copy x_t`: the subgoal is x_t "
+           "itself; `true next tokens`: the real next frame through the run's tokenizer.", "", header("run", "subgoal", *keys)]
+    for run, v in r["runs"].items():
+        for k, name in enumerate(("subgoals", "copy_x_t", "true_next_tokens")):
+            out.append(row(run if k == 0 else "", name.replace("_", " "), *[f(v[name][x], 2) for x in keys]))
+    return out
+
+
 def swap(r):
     out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
@@ -331,7 +345,7 @@ def report():
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
              section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
-             section(compressibility, "compressibility.json"), section(fig6, "fig6.json"),
+             section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 
