@@ -218,7 +218,7 @@ def _plot_fig6(res, path):
     for k, v in sorted(res["runs"].items()):
         c = v["heldout_curve"]
         ax.plot([s for s, _ in c], [x["dynamic"] for _, x in c], "o-" if k.startswith("rsft") else "s--",
-                label=k.replace("rsft/", "RSFT, ").replace("sft/", "SFT only, "))
+                color=f"C{k.split('seed')[1]}", label=k.replace("rsft/", "RSFT, ").replace("sft/", "SFT only, "))
     ax.set(xlabel="step of the last planner stage", ylabel="held-out dynamic reward", title="Fig. 6 analog")
     ax.legend(fontsize=7)
     fig.tight_layout()
