@@ -665,15 +665,18 @@ def _crop(img, box, size):
     return cv2.resize(img[y0:max(y1, y0 + 1), x0:max(x1, x0 + 1)], (size, size), interpolation=cv2.INTER_AREA) / 255.0
 
 
-def dynamic_reward(x_t, x_gen, x_real, rc=RewardConfig(), return_details=False):
+def dynamic_reward(x_t, x_gen, x_real, rc=RewardConfig(), return_details=False, x_t_gen=None):
     """Algorithm 1, dynamic-alignment reward: do the regions that change from x_t to the generated frame
     match, in place and appearance, the regions that change in the real next frame?
     r = (sum_M [IoU - lam * MSE(crops)] - gamma (|B_label| + |B_gen| - 2|M|)) / max(1, min(|B_label|, |B_gen|)).
-    Both-empty case (nothing changed, nothing imagined): r = 1, the score of one perfect match."""
+    Both-empty case (nothing changed, nothing imagined): r = 1, the score of one perfect match.
+    x_t_gen (not in the paper): the frame the generated one is differenced against instead of x_t, e.g. x_t
+    through the same tokenizer, so that its reconstruction errors do not count as imagined moves."""
     x_t, x_gen, x_real = _as_uint8(x_t, "x_t"), _as_uint8(x_gen, "x_gen"), _as_uint8(x_real, "x_real")
-    if not x_t.shape == x_gen.shape == x_real.shape:
-        raise ValueError(f"frames must share one shape, got {x_t.shape}, {x_gen.shape}, {x_real.shape}")
-    b_label, b_gen = detect_regions(x_t, x_real, rc), detect_regions(x_t, x_gen, rc)
+    x_t_gen = x_t if x_t_gen is None else _as_uint8(x_t_gen, "x_t_gen")
+    if not x_t.shape == x_gen.shape == x_real.shape == x_t_gen.shape:
+        raise ValueError(f"frames must share one shape, got {x_t.shape}, {x_gen.shape}, {x_real.shape}, {x_t_gen.shape}")
+    b_label, b_gen = detect_regions(x_t, x_real, rc), detect_regions(x_t_gen, x_gen, rc)
     matches = []
     if len(b_label) and len(b_gen):
         iou = box_iou(b_label, b_gen)

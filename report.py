@@ -225,9 +225,12 @@ def subgoal_regions(r):
            "Greedy subgoals on 256 held-out demo states (all 20 tasks): mean dynamic reward and PSNR, the change regions of the "
            "real step (label) and of the imagined one (gen), the Hungarian matches and their IoU, how often every real change "
            "is matched, how often the subgoal shows more changes than the real step, or none. `copy x_t`: the subgoal is x_t "
-           "itself; `true next tokens`: the real next frame through the run's tokenizer.", "", header("run", "subgoal", *keys)]
+           "itself; `true next tokens`: the real next frame through the run's tokenizer; `vs decoded x t`: the imagined changes "
+           "found against x_t's own reconstruction (`dynamic_reward(..., x_t_gen=)`, not in the paper) instead of x_t.", "", header("run", "subgoal", *keys)]
     for run, v in r["runs"].items():
-        for k, name in enumerate(("subgoals", "copy_x_t", "true_next_tokens")):
+        names = [n for n in ("subgoals", "copy_x_t", "true_next_tokens", "subgoals_vs_decoded_x_t",
+                             "true_next_tokens_vs_decoded_x_t") if n in v]
+        for k, name in enumerate(names):
             out.append(row(run if k == 0 else "", name.replace("_", " "), *[f(v[name][x], 2) for x in keys]))
     return out
 

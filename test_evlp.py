@@ -508,6 +508,19 @@ def test_dynamic_reward_ranks_hand_made_predictions():
     assert evlp.dynamic_reward(x_t, x_t, x_t) == 1.0                    # both empty: defined as a perfect match
 
 
+def test_dynamic_reward_against_decoded_x_t_cancels_shared_reconstruction_errors():
+    """A lossy decoder's artifact (here a bright patch in every decoded frame) is an imagined move when the decoded
+    frame is differenced against the real x_t; against x_t's own decoding it cancels."""
+    x_t, x_real, *_ = _frames()
+    decode = lambda x: np.where(np.arange(64)[None, :, None] < 6, 255, x).astype(np.uint8)   # artifact: left strip
+    plain = evlp.dynamic_reward(x_t, decode(x_real), x_real)
+    cancelled = evlp.dynamic_reward(x_t, decode(x_real), x_real, x_t_gen=decode(x_t))
+    assert plain < cancelled == pytest.approx(evlp.dynamic_reward(x_t, x_real, x_real))
+    assert evlp.dynamic_reward(x_t, x_real, x_real, x_t_gen=x_t) == evlp.dynamic_reward(x_t, x_real, x_real)
+    with pytest.raises(ValueError, match="one shape"):
+        evlp.dynamic_reward(x_t, x_real, x_real, x_t_gen=np.zeros((32, 32, 3), np.uint8))
+
+
 @pytest.mark.parametrize("shape", [(64, 64, 3), (37, 53, 3), (4, 4, 3)])
 def test_dynamic_reward_finite_on_blank_identical_noisy_odd(shape):
     rng = np.random.default_rng(0)

@@ -4,7 +4,9 @@
 For greedy subgoals on held-out demo states (all 20 tasks), Algorithm 1's parts: the change regions of the real
 step (B_label) and of the imagined one (B_gen), the Hungarian matches, and how often the imagined frame shows no
 change at all (a copy of x_t) or more changes than the real step. Two references with the same tokenizer:
-"copy x_t" (the subgoal is x_t itself) and "true next tokens" (the real next frame, encoded and decoded).
+"copy x_t" (the subgoal is x_t itself) and "true next tokens" (the real next frame, encoded and decoded); and
+both the subgoals and the true next tokens with the imagined changes found against x_t's own reconstruction
+(`dynamic_reward(..., x_t_gen=...)`, not in the paper) instead of against x_t.
 """
 import argparse
 import json
@@ -19,11 +21,12 @@ import envs  # noqa: E402
 import evlp  # noqa: E402
 
 
-def regions(x_t, gen, x_next):
-    """Algorithm 1's counts and the PSNR for each (x_t, generated, real next) triple."""
+def regions(x_t, gen, x_next, x_t_gen=None):
+    """Algorithm 1's counts and the PSNR for each (x_t, generated, real next) triple; x_t_gen: what the generated
+    frame is differenced against (default x_t itself, as in the paper)."""
     rows = []
-    for a, g, c in zip(x_t, gen, x_next):
-        r, d = evlp.dynamic_reward(a, g, c, return_details=True)
+    for k, (a, g, c) in enumerate(zip(x_t, gen, x_next)):
+        r, d = evlp.dynamic_reward(a, g, c, return_details=True, x_t_gen=None if x_t_gen is None else x_t_gen[k])
         rows.append({"reward": r, "psnr": float(evlp.psnr(g, c)[0]), "label": len(d["label"]), "gen": len(d["gen"]),
                      "matched": len(d["matches"]), "iou": [float(m[2]) for m in d["matches"]]})
     lab, gen_n, mat = (np.array([x[k] for x in rows]) for k in ("label", "gen", "matched"))
@@ -44,9 +47,12 @@ def subgoal_regions(run, n=256):
     _, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=cfg.plan_text, image=True)
     gen = evlp.to_u8(tok.decode(evlp.targets_to_ids(ids[:, 0], cfg)))
     x_t, x_next = evlp.to_u8(b["x_t"]), evlp.to_u8(b["x_next"])
+    true_next = evlp.to_u8(tok.decode(tok.encode(b["x_next"])))
+    x_t_dec = evlp.to_u8(tok.decode(tok.encode(b["x_t"])))   # differencing against it cancels shared tokenizer errors
     return {"heldout_transitions": len(x_t), "subgoals": regions(x_t, gen, x_next),
-            "copy_x_t": regions(x_t, x_t, x_next),
-            "true_next_tokens": regions(x_t, evlp.to_u8(tok.decode(tok.encode(b["x_next"]))), x_next)}
+            "copy_x_t": regions(x_t, x_t, x_next), "true_next_tokens": regions(x_t, true_next, x_next),
+            "subgoals_vs_decoded_x_t": regions(x_t, gen, x_next, x_t_dec),
+            "true_next_tokens_vs_decoded_x_t": regions(x_t, true_next, x_next, x_t_dec)}
 
 
 def main():
