@@ -81,7 +81,7 @@ class Config:
     last_lr: float = 0.0            # peak LR of that last stage (RSFT / SFT-more); 0 = lr (re-warms to the peak)
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
-    reward: str = "dynamic"         # dynamic | compress | incompress
+    reward: str = "dynamic"         # dynamic | dynamic_decoded (vs x_t's own reconstruction) | compress | incompress
     # ablation flags (table 3 / 4 / 5 and table 1 baselines)
     use_semantic: bool = True       # False = "w/o Se"
     use_spatial: bool = True        # False = "w/o En"
@@ -1106,8 +1106,10 @@ def heldout_reward(model, tok, V, cfg, n=128):
     b = heldout_batch(V, n, cfg.device)
     _, ids = model.plan(b["x_t"], b["instr"], text=cfg.plan_text, image=True)
     gen, x_t, x_n = (to_u8(t) for t in (tok.decode(targets_to_ids(ids[:, 0], cfg)), b["x_t"], b["x_next"]))
+    x_dec = to_u8(tok.decode(tok.encode(b["x_t"])))
     model.train(was)
     return {"dynamic": float(np.mean([dynamic_reward(a, g, c) for a, g, c in zip(x_t, gen, x_n)])),
+            "dynamic_decoded": float(np.mean([dynamic_reward(a, g, c, x_t_gen=d) for a, g, c, d in zip(x_t, gen, x_n, x_dec)])),
             "jpeg_kb": float(np.mean([jpeg_kb(g) for g in gen]))}
 
 
@@ -1119,8 +1121,9 @@ def make_reward_fn(tok, cfg):
             gen = tok.decode(targets_to_ids(ids, cfg).flatten(0, 1))
         gen = to_u8(gen).reshape(B, K, *gen.shape[2:], 3)
         x_t, x_n = to_u8(b["x_t"]), to_u8(b["x_next"])
-        if cfg.reward == "dynamic":
-            r = [[dynamic_reward(x_t[i], gen[i, k], x_n[i]) for k in range(K)] for i in range(B)]
+        if cfg.reward in ("dynamic", "dynamic_decoded"):   # decoded: tokenizer errors shared with x_t cancel
+            ref = to_u8(tok.decode(tok.encode(b["x_t"]))) if cfg.reward == "dynamic_decoded" else x_t
+            r = [[dynamic_reward(x_t[i], gen[i, k], x_n[i], x_t_gen=ref[i]) for k in range(K)] for i in range(B)]
         elif cfg.reward in ("compress", "incompress"):
             sign = -1.0 if cfg.reward == "compress" else 1.0
             r = [[sign * jpeg_kb(gen[i, k]) for k in range(K)] for i in range(B)]

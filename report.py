@@ -207,13 +207,18 @@ def pretrain_signal(r):
 def fig6(r):
     out = [f"### RSFT vs SFT on held-out data, Fig. 6: `{r['command']} --seeds "
            f"{','.join(sorted({k.split('seed')[1] for k in r['runs']}))}` (`results/fig6.json`, `results/fig6.png`)",
-           "From each seed's default run, its SFT checkpoint trained 200 more steps two ways: RSFT (Eq. 5, the dynamic reward) "
-           "and SFT only; the held-out dynamic reward of greedy subgoals (128 transitions over all 20 tasks) is probed 9 times "
-           f"along the way. Closed loop: {r['eval_episodes']} test episodes per task, the run's multimodal policy.", "",
-           header("run", "from", "held-out reward, start -> end", "best probe", "held-out plan exact", "subgoal PSNR", *FAMILIES, "SR")]
+           "From each seed's default run, its SFT checkpoint trained 200 more steps three ways: RSFT (Eq. 5, the dynamic reward), "
+           "SFT only, and RSFT with the reward's imagined changes found against x_t's own reconstruction (`--reward "
+           "dynamic_decoded`, not in the paper); the held-out dynamic reward of greedy subgoals (128 transitions over all 20 "
+           "tasks) is probed 9 times along the way (the decoded-reference reward too, for runs trained since it exists). "
+           f"Closed loop: {r['eval_episodes']} test episodes per task, the run's multimodal policy.", "",
+           header("run", "from", "held-out reward, start -> end", "best probe", "decoded-reference reward", "held-out plan exact",
+                  "subgoal PSNR", *FAMILIES, "SR")]
     for k, v in sorted(r["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
         c = [x["dynamic"] for _, x in v["heldout_curve"]]
-        out.append(row(k, f"`{v['from']}`", f"{c[0]:.3f} -> {c[-1]:.3f}", f"{max(c):.3f}", f(v["plan_exact"]),
+        d = [x.get("dynamic_decoded") for _, x in v["heldout_curve"]]
+        out.append(row(k, f"`{v['from']}`", f"{c[0]:.3f} -> {c[-1]:.3f}", f"{max(c):.3f}",
+                       f"{d[0]:.3f} -> {d[-1]:.3f}" if d[0] is not None else "-", f(v["plan_exact"]),
                        f(v["subgoal_psnr"], 2), *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"])))
     return out
 

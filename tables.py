@@ -177,8 +177,8 @@ def compressibility(base, out_path="results/compressibility.json"):
 
 
 def fig6(base, seeds=(0,), out_path="results/fig6.json"):
-    """Fig. 6: held-out dynamic reward along the last planner stage, RSFT (Eq. 5) against as many SFT-only steps,
-    both from the SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any
+    """Fig. 6: held-out dynamic reward along the last planner stage, RSFT (Eq. 5) against as many SFT-only steps
+    and against RSFT with the reward differenced against x_t's reconstruction (not in the paper), all from the SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any
     finished run with that config, e.g. a table's reference). Each pair is also evaluated in closed loop."""
     res = json.load(open(out_path)) if os.path.exists(out_path) else {}
     res.update({"command": "python evlp.py fig6", "machine": machine(), "eval_episodes": base.eval_episodes})
@@ -189,14 +189,15 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
         if src is None:
             raise SystemExit(f"fig6: no finished run with the config of seed {seed}; train it first "
                              f"(`python evlp.py --seed {seed} --name <name>`)")
-        for kind in ("rsft", "sft"):
-            key, cfg = f"{kind}/seed{seed}", replace(ref, name=f"fig6_s{seed}_{kind}", rl=kind == "rsft")
+        for kind in ("rsft", "sft", "rsft_decoded"):   # rsft_decoded: the reward against x_t's reconstruction
+            key, cfg = f"{kind}/seed{seed}", replace(ref, name=f"fig6_s{seed}_{kind}", rl=kind != "sft",
+                                                     reward="dynamic_decoded" if kind == "rsft_decoded" else ref.reward)
             if key in runs:
                 continue
             _share(src, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt",
                                    f"policy_{cfg.policy}.pt"])
             m, _ = pipeline(cfg)
-            st = m["stages"]["planner_rsft" if kind == "rsft" else "planner_sft_more"]
+            st = m["stages"]["planner_sft_more" if kind == "sft" else "planner_rsft"]
             runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
                          "plan_exact": st.get("plan_exact"), "subgoal_reward": st.get("subgoal_reward"),
                          "subgoal_psnr": st.get("subgoal_psnr"), "sr_mean": m["eval"]["sr_mean"],
@@ -217,8 +218,10 @@ def _plot_fig6(res, path):
     ax = fig.subplots()
     for k, v in sorted(res["runs"].items()):
         c = v["heldout_curve"]
-        ax.plot([s for s, _ in c], [x["dynamic"] for _, x in c], "o-" if k.startswith("rsft") else "s--",
-                color=f"C{k.split('seed')[1]}", label=k.replace("rsft/", "RSFT, ").replace("sft/", "SFT only, "))
+        style = {"rsft": "o-", "sft": "s--", "rsft_decoded": "^:"}[k.split("/")[0]]
+        ax.plot([s for s, _ in c], [x["dynamic"] for _, x in c], style, color=f"C{k.split('seed')[1]}",
+                label=k.replace("rsft_decoded/", "RSFT, decoded-x_t reward, ").replace("rsft/", "RSFT, ")
+                .replace("sft/", "SFT only, "))
     ax.set(xlabel="step of the last planner stage", ylabel="held-out dynamic reward", title="Fig. 6 analog")
     ax.legend(fontsize=7)
     fig.tight_layout()

@@ -699,8 +699,11 @@ def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_and_resumes(tmp_p
     evlp.pipeline(cfg, progress=False)
     out = str(tmp_path / "fig6.json")
     res = tables.fig6(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)   # finds runs/src by its config
-    rsft, sft = res["runs"]["rsft/seed0"], res["runs"]["sft/seed0"]
-    assert rsft["from"] == sft["from"] == "src" and len(rsft["train_reward"]) == cfg.rsft_steps and not sft["train_reward"]
+    rsft, sft, dec = res["runs"]["rsft/seed0"], res["runs"]["sft/seed0"], res["runs"]["rsft_decoded/seed0"]
+    assert rsft["from"] == sft["from"] == dec["from"] == "src" and not sft["train_reward"]
+    assert len(rsft["train_reward"]) == len(dec["train_reward"]) == cfg.rsft_steps
+    assert json.load(open("runs/fig6_s0_rsft_decoded/metrics.json"))["config"]["reward"] == "dynamic_decoded"
+    assert {"dynamic", "dynamic_decoded", "jpeg_kb"} <= set(dec["heldout_curve"][0][1])
     assert [s for s, _ in rsft["heldout_curve"]] == [s for s, _ in sft["heldout_curve"]] and rsft["heldout_curve"][0][0] == 0
     same = lambda a, b: open(a, "rb").read() == open(b, "rb").read()
     assert same("runs/src/planner_sft.pt", "runs/fig6_s0_rsft/planner_sft.pt") and os.path.exists(out.replace(".json", ".png"))
