@@ -1,9 +1,9 @@
 """The paper's tables as experiments over `evlp` runs: systems x training seeds, resumable.
 
 `python evlp.py table1 | ablations | budget | dagger | vision` (run_table), `python evlp.py compressibility`
-(App. B.1), `python evlp.py fig6` and `python evlp.py soak` land here. Each system is a set of `evlp.Config` overrides (TABLES); a
-system starts from the reference system's stages that it would train identically (SHARES), so a table costs
-only what differs. Every system x seed result is written to results/<table>.json as it finishes.
+(App. B.1), `python evlp.py fig6` and `python evlp.py soak` land here. Each system is a set of `evlp.Config`
+overrides (TABLES); a system starts from the reference system's stages that it would train identically
+(SHARES), so a table costs only what differs. Every system x seed result is written to results/<table>.json as it finishes.
 """
 import json
 import os
@@ -55,6 +55,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder
+UP_TO_SFT = ("demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt")   # a last-stage variant's start
 
 
 def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
@@ -161,8 +162,7 @@ def compressibility(base, out_path="results/compressibility.json"):
     res = {"command": "python evlp.py compressibility", "machine": machine(), "runs": {}}
     for reward in ("dynamic", "compress", "incompress"):
         cfg = replace(base, name=f"{base.name}_{reward}", reward=reward)
-        _share(base.name, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt",
-                                     "planner_sft.pt", f"policy_{base.policy}.pt"])
+        _share(base.name, cfg.name, [*UP_TO_SFT, f"policy_{base.policy}.pt"])
         m, _ = pipeline(cfg)
         st = m["stages"]["planner_rsft"]
         res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
@@ -178,8 +178,9 @@ def compressibility(base, out_path="results/compressibility.json"):
 
 def fig6(base, seeds=(0,), out_path="results/fig6.json"):
     """Fig. 6: held-out dynamic reward along the last planner stage, RSFT (Eq. 5) against as many SFT-only steps
-    and against RSFT with the reward differenced against x_t's reconstruction (not in the paper), all from the SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any
-    finished run with that config, e.g. a table's reference). Each pair is also evaluated in closed loop."""
+    and against RSFT with the reward differenced against x_t's reconstruction (not in the paper), all from the
+    SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any finished run
+    with that config, e.g. a table's reference). Each run is also evaluated in closed loop."""
     res = json.load(open(out_path)) if os.path.exists(out_path) else {}
     res.update({"command": "python evlp.py fig6", "machine": machine(), "eval_episodes": base.eval_episodes})
     runs = res.setdefault("runs", {})
@@ -194,8 +195,7 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
                                                      reward="dynamic_decoded" if kind == "rsft_decoded" else ref.reward)
             if key in runs:
                 continue
-            _share(src, cfg.name, ["demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt",
-                                   f"policy_{cfg.policy}.pt"])
+            _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
             m, _ = pipeline(cfg)
             st = m["stages"]["planner_sft_more" if kind == "sft" else "planner_rsft"]
             runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
