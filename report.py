@@ -324,7 +324,8 @@ def targets():
          f"{min(ev['sr_family'].values()):.2f})", ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
-        ("table 1 training seeds", ">= 3", str(len(t1["seeds"])) if t1 else "0", ok(t1 and len(t1["seeds"]) >= 3), "table1.json"),
+        ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
+         if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1.json"),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
         ("SigLIP stand-in: caption top-1 of 64", ">= 0.90", f(st["semantic"]["retrieval_top1"]),

@@ -31,7 +31,7 @@ def parts(text):
 
 
 def word_errors(run, n=1024):
-    cfg = evlp.Config(**json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
+    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
     _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
     _, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
     raw = evlp.heldout_batch(V, n)                     # the texts of the held-out rows the planner sees below
