@@ -240,6 +240,21 @@ def subgoal_regions(r):
     return out
 
 
+def tokenizer_budget(r):
+    out = [f"### Is the tokenizer's 30 dB a budget or a capacity limit? `{r['command']}` (`results/tokenizer_budget.json`)",
+           f"The LFQ tokenizer trained alone on runs/{r['run']}'s demos per variant, measured on all {r['heldout_frames']} "
+           "held-out next frames (PSNR / SSIM) along its one cosine schedule (`curve`: PSNR at each probe); then Algorithm 1 "
+           "with the true next frame through that tokenizer as the imagined frame (a perfect tokenizer: the real step's "
+           "regions and a reward of ~1). `run`: the run's own tokenizer, not retrained.", "",
+           header("variant", "steps", "PSNR", "SSIM", *FAMILIES, "true-next reward", "regions (real)", "curve PSNR", "s")]
+    for name, v in r["variants"].items():
+        fl = v["reward_floor"]
+        curve = " ".join(f"{m['psnr']:.1f}" for _, m in v.get("curve", []))
+        out.append(row(name, v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
+                       f(fl["reward"], 2), f"{fl['gen_regions']:.2f} ({fl['label_regions']:.2f})", curve or "-", f(v.get("seconds"), 0)))
+    return out
+
+
 def swap(r):
     out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
@@ -322,6 +337,9 @@ def targets():
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
         ("EVLP RSFT closed-loop SR, default config", ">= 0.90 mean, every family >= 0.80", f"{ev['sr_mean']:.3f} (lowest family "
          f"{min(ev['sr_family'].values()):.2f})", ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
+        *([("EVLP RSFT closed-loop SR, table 1's seeds", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
+            f"{t1['systems']['evlp_rsft']['mean']['std']:.3f} over {t1['systems']['evlp_rsft']['mean']['n_seeds']} seeds",
+            ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
         ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
@@ -355,6 +373,7 @@ def report():
              section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
+             section(tokenizer_budget, "tokenizer_budget.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 

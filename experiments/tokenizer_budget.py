@@ -1,0 +1,108 @@
+"""python experiments/tokenizer_budget.py [--variants "tok_steps=4000"]: is the LFQ tokenizer's 30 dB target a matter of
+training budget or of capacity, and how much of the dynamic reward's noise would a better tokenizer remove?
+
+Trains the tokenizer alone on runs/<run>'s demos, once per variant (evlp.Config overrides), and measures 9 times
+along its one cosine schedule: held-out reconstruction PSNR / SSIM per family (`evlp.tokenizer_metrics`, every
+held-out next frame). At the end, Algorithm 1 on 256 held-out transitions with the true next frame passed through
+the tokenizer as the "imagined" one: with a perfect tokenizer it would show the real step's change regions and
+score ~1 (`results/subgoal_regions.json` has it for the pipeline's tokenizers). The run's own tokenizer is the
+first row, measured without training. Each variant is saved as it finishes (resumable) to
+results/tokenizer_budget.json.
+"""
+import argparse
+import json
+import os
+import sys
+import time
+from dataclasses import asdict, replace
+
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+import evlp  # noqa: E402
+from subgoal_regions import regions  # noqa: E402
+
+
+def parse_overrides(text):
+    """"tok_steps=4000,tok_width=96" -> {"tok_steps": 4000, "tok_width": 96}, typed like evlp.Config's fields."""
+    out = {}
+    for item in filter(None, text.split(",")):
+        key, _, value = item.partition("=")
+        if key not in evlp.Config.__dataclass_fields__:
+            raise SystemExit(f"--variants: {key!r} is not an evlp.Config field")
+        kind = type(getattr(evlp.Config(), key))
+        out[key] = value.lower() in ("1", "true", "yes") if kind is bool else kind(value)
+    return out
+
+
+@torch.no_grad()
+def reward_floor(tok, V, n=256):
+    """Algorithm 1 with the true next frame through the tokenizer as the imagined frame."""
+    b = evlp.heldout_batch(V, n)
+    x_t, x_next = evlp.to_u8(b["x_t"]), evlp.to_u8(b["x_next"])
+    return regions(x_t, evlp.to_u8(tok.decode(tok.encode(b["x_next"]))), x_next)
+
+
+def measure(tok, V, cfg):
+    m = evlp.tokenizer_metrics(tok, V, cfg)
+    return {"psnr": m["psnr"], "ssim": m["ssim"], "perplexity": m["perplexity"], "per_family": m["per_family"]}
+
+
+def train(cfg, D, V):
+    """evlp.train_tokenizer's loop (same sampler and loss) with a held-out probe every steps / 8."""
+    tok = evlp.Tokenizer(cfg)
+    frames = torch.cat([D["x_t"], D["x_next"]])
+    draw = evlp._sampler(len(frames), 64, cfg.seed)
+    curve, every = [], max(1, cfg.tok_steps // 8)
+
+    def step(s):
+        if s % every == 0:
+            curve.append((s, measure(tok, V, cfg)))
+        return evlp.tokenizer_loss(tok, frames[draw()], cfg)[0]
+    evlp._loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer", step, cfg)
+    curve.append((cfg.tok_steps, measure(tok, V, cfg)))
+    return tok.eval(), curve
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--run", default="default", help="runs/<run> gives the demos and the reference tokenizer")
+    ap.add_argument("--variants", default="tok_steps=4000", help="';'-separated Config overrides, one variant each")
+    ap.add_argument("--out", default="results/tokenizer_budget.json")
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    torch.set_flush_denormal(True)
+    run = os.path.join("runs", args.run)
+    base = evlp.config_from_dict(json.load(open(os.path.join(run, "metrics.json")))["config"])
+    D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join(run, "demos.npz"))))
+    res = json.load(open(args.out)) if os.path.exists(args.out) else {}
+    res.update({"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "run": args.run,
+                "heldout_frames": len(V["x_next"])})
+    rows = res.setdefault("variants", {})
+    if "run" not in rows:
+        tok = evlp.Tokenizer(base).eval()
+        evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
+        rows["run"] = {"overrides": {}, "tok_steps": base.tok_steps, **measure(tok, V, base), "reward_floor": reward_floor(tok, V)}
+    for text in filter(None, args.variants.split(";")):
+        if text in rows:
+            continue
+        cfg = replace(base, **parse_overrides(text))
+        evlp.set_seed(cfg.seed)
+        t0 = time.perf_counter()
+        tok, curve = train(cfg, D, V)
+        rows[text] = {"overrides": parse_overrides(text), "tok_steps": cfg.tok_steps, "seconds": time.perf_counter() - t0,
+                      **curve[-1][1], "curve": curve, "reward_floor": reward_floor(tok, V),
+                      "config": {k: v for k, v in asdict(cfg).items() if k.startswith("tok_") or k in ("entropy_weight", "fg_weight")}}
+        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+        json.dump(res, open(args.out, "w"), indent=1)
+    json.dump(res, open(args.out, "w"), indent=1)
+    for name, r in rows.items():
+        fl = r["reward_floor"]
+        print(f"{name:28s} steps {r['tok_steps']:5d}  PSNR {r['psnr']:.2f}  SSIM {r['ssim']:.3f}  "
+              + " ".join(f"{k} {v['psnr']:.1f}" for k, v in r["per_family"].items())
+              + f" | true next tokens: reward {fl['reward']:.2f}, regions {fl['gen_regions']:.2f} vs real {fl['label_regions']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
