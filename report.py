@@ -255,6 +255,17 @@ def tokenizer_budget(r):
     return out
 
 
+def semantic_steps(r):
+    out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
+           "The semantic encoder trained alone on the default run's demos from the pipeline's initialization at that seed, "
+           "held-out caption top-1 among 64 random captions (and among 64 of the frame's own task) probed 9 times along "
+           "its one cosine schedule.", "", header("seed / steps", "top-1", "own-task top-1", "curve (step: top-1)", "s")]
+    for k, v in r["runs"].items():
+        out.append(row(k, f(v["retrieval_top1"]), f(v["retrieval_top1_same_task"]),
+                       " ".join(f"{s}: {m['retrieval_top1']:.2f}" for s, m in v["curve"]), f(v["seconds"], 0)))
+    return out
+
+
 def swap(r):
     out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
@@ -374,6 +385,7 @@ def report():
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
              section(tokenizer_budget, "tokenizer_budget.json"),
+             section(semantic_steps, "semantic_steps.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
 
