@@ -357,6 +357,9 @@ def targets():
          if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1.json"),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
+        *([(f"... trained alone, `{name}` (not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
+            ok(v["psnr"] >= 30 and v["ssim"] >= 0.95), "tokenizer_budget.json")
+           for name, v in (load("tokenizer_budget.json") or {"variants": {}})["variants"].items() if name != "run"]),
         ("SigLIP stand-in: caption top-1 of 64", ">= 0.90", f(st["semantic"]["retrieval_top1"]),
          ok(st["semantic"]["retrieval_top1"] >= 0.9), "pipeline_default.json"),
         ("IDM after pretraining vs most frequent action", "above", f"{f(pre.get('idm_exact'))} vs {f(pre.get('idm_most_frequent_baseline'))}",
