@@ -968,17 +968,20 @@ class _StepModule(nn.Module):
         return self.step_fn(step)
 
 
-def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0):
-    """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace. Under torchrun the step runs in
-    DistributedDataParallel (weights broadcast from rank 0, gradients averaged over ranks)."""
+def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0, probe=None):
+    """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace and `probe()` (a held-out score, no
+    gradients) logged 9 times along the schedule. Under torchrun the step runs in DistributedDataParallel
+    (weights broadcast from rank 0, gradients averaged over ranks)."""
     params = [p for p in module.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=cfg.weight_decay)
     net = _StepModule(module, step_fn)
     if dist_world() > 1:
         net = torch.nn.parallel.DistributedDataParallel(net, find_unused_parameters=True)
-    trace = []
+    trace, curve, every = [], [], max(1, steps // 8)
     bar = tqdm(range(steps), desc=desc, leave=False, mininterval=1.0, disable=dist_rank() > 0)
     for step in bar:
+        if probe is not None and step % every == 0:
+            curve.append((step, probe()))
         for g in opt.param_groups:
             g["lr"] = cosine_lr(step, steps, lr)
         loss = net(step)
@@ -990,7 +993,9 @@ def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0):
         trace.append(loss.item())
         if step % 20 == 0:
             bar.set_postfix(loss=f"{trace[-1]:.3f}")
-    return trace
+    if probe is not None:
+        curve.append((steps, probe()))
+    return trace, curve
 
 
 def _sampler(n, batch, seed):
@@ -999,13 +1004,15 @@ def _sampler(n, batch, seed):
     return lambda: torch.randint(0, n, (max(1, batch // dist_world()),), generator=g)
 
 
-def train_tokenizer(cfg, D, V):
+def train_tokenizer(cfg, D, V, probe=None):
+    """The LFQ tokenizer on every collected frame (Sec. 2.1); `probe(tok)` is logged 9 times as "heldout_curve"."""
     tok = Tokenizer(cfg).to(cfg.device)
     frames = torch.cat([D["x_t"], D["x_next"]])
     draw = _sampler(len(frames), 64, cfg.seed)
-    _loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer",
-          lambda s: tokenizer_loss(tok, frames[draw()].to(cfg.device), cfg)[0], cfg)
-    return tok, tokenizer_metrics(tok, V, cfg)
+    _, curve = _loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer",
+                     lambda s: tokenizer_loss(tok, frames[draw()].to(cfg.device), cfg)[0], cfg,
+                     probe=probe and (lambda: probe(tok)))
+    return tok, {**tokenizer_metrics(tok, V, cfg), **({"heldout_curve": curve} if probe else {})}
 
 
 def tokenizer_metrics(tok, V, cfg):
@@ -1026,7 +1033,8 @@ def tokenizer_metrics(tok, V, cfg):
                            for f in envs.FAMILIES if (fam == f).any()}}
 
 
-def train_semantic(cfg, D):
+def train_semantic(cfg, D, probe=None):
+    """The SigLIP stand-in on (frame, caption) pairs; `probe(sem)` is logged 9 times as "heldout_curve"."""
     sem = SemanticEncoder(cfg).to(cfg.device)
     draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
 
@@ -1034,8 +1042,8 @@ def train_semantic(cfg, D):
         i = draw()
         return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(D["caption"][i].to(cfg.device)),
                            sem.t, sem.b)
-    _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg)
-    return sem, {}
+    _, curve = _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg, probe=probe and (lambda: probe(sem)))
+    return sem, ({"heldout_curve": curve} if probe else {})
 
 
 @torch.no_grad()
@@ -1072,11 +1080,9 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
     # a DAgger round's seed follows the (growing) data size, so each round draws other batches
     seed = cfg.seed + {"pretrain": 2, "sft": 3, "rsft": 4, "sft_more": 4}.get(stage, 6 + len(D["x_t"]))
     draw = _sampler(len(D["x_t"]), cfg.batch, seed)
-    rewards, curve, every = [], [], max(1, steps // 8)
+    rewards = []
 
     def step(s):
-        if probe is not None and s % every == 0:
-            curve.append((s, probe()))
         b = batch_of(D, draw(), cfg.device)
         if stage == "pretrain":
             loss = 0.0
@@ -1091,9 +1097,7 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
         rewards.append(float(r.mean()))
         return loss
     lr = cfg.last_lr if stage in ("rsft", "sft_more", "dagger") and cfg.last_lr > 0 else cfg.lr
-    trace = _loop(model, steps, lr, stage, step, cfg)
-    if probe is not None:
-        curve.append((steps, probe()))
+    trace, curve = _loop(model, steps, lr, stage, step, cfg, probe=probe)
     return {"loss": trace, "train_reward": rewards, "heldout_curve": curve}
 
 
@@ -1178,8 +1182,8 @@ def train_policy(cfg, mode, D, pol=None, steps=None):
     fresh = pol is None
     pol = Policy(cfg, mode).to(cfg.device) if fresh else pol.train()
     draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + (0 if fresh else len(D["x_t"])))   # each round: new batches
-    trace = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
-                  lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
+    trace, _ = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
+                     lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
     return pol, {"loss": trace[-20:]}
 
 

@@ -573,14 +573,17 @@ def test_checkpoint_errors_are_clear(tmp_path, parts):
         evlp.load_ckpt(path, {"tokenizer": tok}, cfg, "tokenizer")
 
 
-def test_loss_trace_is_deterministic_for_a_seed(parts):
+def test_loss_trace_is_deterministic_for_a_seed_and_a_probe_leaves_it_alone(parts):
     cfg, D, tok, sem = parts
-    def trace(seed):
+    def trace(seed, probe=None):
         torch.manual_seed(seed)
         t = evlp.Tokenizer(cfg)
         draw = evlp._sampler(len(D["x_t"]), 8, seed)
-        return evlp._loop(t, 4, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0], cfg)
-    assert trace(0) == trace(0) and trace(0) != trace(1)
+        return evlp._loop(t, 16, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0], cfg,
+                          probe=probe and (lambda: float(evlp.tokenizer_loss(t, D["x_t"][:4], cfg)[0])))
+    plain, probed = trace(0), trace(0, probe=True)
+    assert plain[0] == trace(0)[0] and plain[0] != trace(1)[0] and plain[1] == []
+    assert probed[0] == plain[0] and [s for s, _ in probed[1]] == [0, 2, 4, 6, 8, 10, 12, 14, 16]
 
 
 class _RandomTextSystem(evlp.System):
@@ -670,7 +673,7 @@ def test_pipeline_until_stops_after_the_named_stage_and_later_calls_resume(tmp_p
 
 def test_last_lr_sets_the_peak_of_the_last_planner_stage_only(monkeypatch):
     seen = []
-    monkeypatch.setattr(evlp, "_loop", lambda module, steps, lr, *a, **k: seen.append(lr) or [0.0])
+    monkeypatch.setattr(evlp, "_loop", lambda module, steps, lr, *a, **k: seen.append(lr) or ([0.0], []))
     cfg = evlp.replace(tiny_cfg(), lr=1e-3, last_lr=1e-4)
     D = {"x_t": torch.zeros(4, 3, 8, 8)}
     for stage in ("sft", "rsft", "sft_more"):

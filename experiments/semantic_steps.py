@@ -22,26 +22,14 @@ import evlp  # noqa: E402
 
 
 def train(cfg, D, V):
-    """evlp.train_semantic (same sampler, loss and LR) with a held-out probe every steps / 8."""
+    """evlp.train_semantic from the pipeline's initialization, with a held-out probe every steps / 8."""
     evlp.set_seed(cfg.seed)
     evlp.Tokenizer(cfg), evlp.Tokenizer(cfg), evlp.SemanticEncoder(cfg)   # the draws the pipeline makes first
-    sem = evlp.SemanticEncoder(cfg)
-    draw = evlp._sampler(len(D["x_t"]), 64, cfg.seed + 1)
-    curve, every = [], max(1, cfg.sem_steps // 8)
 
-    def probe():
-        m = evlp.semantic_metrics(sem.eval(), V, cfg)
-        sem.train()
+    def probe(sem):
+        m = evlp.semantic_metrics(sem, V, cfg)
         return {k: m[k] for k in ("retrieval_top1", "retrieval_top1_same_task")}
-
-    def step(s):
-        if s % every == 0:
-            curve.append((s, probe()))
-        i = draw()
-        return evlp.siglip_loss(sem.embed_image(D["x_t"][i]), sem.embed_text(D["caption"][i]), sem.t, sem.b)
-    trace = evlp._loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg)
-    curve.append((cfg.sem_steps, probe()))
-    return curve, trace
+    return evlp.train_semantic(cfg, D, probe=probe)[1]["heldout_curve"]
 
 
 def main():
@@ -63,9 +51,9 @@ def main():
     key = f"seed{args.seed}/steps{args.steps}"
     if key not in rows:
         t0 = time.perf_counter()
-        curve, trace = train(cfg, D, V)
+        curve = train(cfg, D, V)
         rows[key] = {"seed": args.seed, "steps": args.steps, "seconds": time.perf_counter() - t0, **curve[-1][1],
-                     "curve": curve, "loss_every_50": trace[::50]}
+                     "curve": curve}
         json.dump(res, open(args.out, "w"), indent=1)
     for k, r in rows.items():
         print(f"{k:18s} top-1 {r['retrieval_top1']:.3f} (own task {r['retrieval_top1_same_task']:.3f}) | curve "

@@ -50,19 +50,9 @@ def measure(tok, V, cfg):
 
 
 def train(cfg, D, V):
-    """evlp.train_tokenizer's loop (same sampler and loss) with a held-out probe every steps / 8."""
-    tok = evlp.Tokenizer(cfg)
-    frames = torch.cat([D["x_t"], D["x_next"]])
-    draw = evlp._sampler(len(frames), 64, cfg.seed)
-    curve, every = [], max(1, cfg.tok_steps // 8)
-
-    def step(s):
-        if s % every == 0:
-            curve.append((s, measure(tok, V, cfg)))
-        return evlp.tokenizer_loss(tok, frames[draw()], cfg)[0]
-    evlp._loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer", step, cfg)
-    curve.append((cfg.tok_steps, measure(tok, V, cfg)))
-    return tok.eval(), curve
+    """evlp.train_tokenizer with a held-out probe every steps / 8."""
+    tok, m = evlp.train_tokenizer(cfg, D, V, probe=lambda tok: measure(tok, V, cfg))
+    return tok.eval(), m["heldout_curve"]
 
 
 def main():
