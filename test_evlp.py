@@ -580,7 +580,7 @@ def test_loss_trace_is_deterministic_for_a_seed_and_a_probe_leaves_it_alone(part
         t = evlp.Tokenizer(cfg)
         draw = evlp._sampler(len(D["x_t"]), 8, seed)
         return evlp._loop(t, 16, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0], cfg,
-                          probe=probe and (lambda: float(evlp.tokenizer_loss(t, D["x_t"][:4], cfg)[0])))
+                          probe=probe and (lambda: evlp.tokenizer_loss(t, D["x_t"][:4], cfg)[0].item()))
     plain, probed = trace(0), trace(0, probe=True)
     assert plain[0] == trace(0)[0] and plain[0] != trace(1)[0] and plain[1] == []
     assert probed[0] == plain[0] and [s for s, _ in probed[1]] == [0, 2, 4, 6, 8, 10, 12, 14, 16]
