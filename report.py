@@ -240,19 +240,30 @@ def subgoal_regions(r):
     return out
 
 
-def tokenizer_budget(r):
-    out = [f"### Is the tokenizer's 30 dB a budget or a capacity limit? `{r['command']}` (`results/tokenizer_budget.json`)",
+def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity limit?", file="tokenizer_budget.json",
+                     intro=None):
+    out = [f"### {title} `{r['command']}` (`results/{file}`)", intro or
            f"The LFQ tokenizer trained alone on runs/{r['run']}'s demos per variant, measured on all {r['heldout_frames']} "
            "held-out next frames (PSNR / SSIM) along its one cosine schedule (`curve`: PSNR at each probe); then Algorithm 1 "
            "with the true next frame through that tokenizer as the imagined frame (a perfect tokenizer: the real step's "
-           "regions and a reward of ~1). `run`: the run's own tokenizer, not retrained.", "",
-           header("variant", "steps", "PSNR", "SSIM", *FAMILIES, "true-next reward", "regions (real)", "curve PSNR", "s")]
+           "regions and a reward of ~1). `codes / patches`: codes used on the held-out frames / distinct 4 x 4 patches "
+           "in them; `bound`: PSNR when every patch is replaced by the mean of the patches that share its code (what the "
+           "encoder's code assignment allows a one-code decoder). `run`: the run's own tokenizer, not retrained.", "",
+           header("variant", "steps", "PSNR", "SSIM", *FAMILIES, "codes / patches", "bound", "true-next reward",
+                  "regions (real)", "curve PSNR", "s")]
     for name, v in r["variants"].items():
-        fl = v["reward_floor"]
+        fl, pb = v["reward_floor"], v.get("partition_bound")
         curve = " ".join(f"{m['psnr']:.1f}" for _, m in v.get("curve", []))
         out.append(row(name, v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
+                       f"{pb['codes_used']} / {pb['distinct_patches']}" if pb else "-", f(pb and pb["psnr"], 2),
                        f(fl["reward"], 2), f"{fl['gen_regions']:.2f} ({fl['label_regions']:.2f})", curve or "-", f(v.get("seconds"), 0)))
     return out
+
+
+def tokenizer_screen(r):
+    return tokenizer_budget(r, "Which tokenizer loss setting separates more patches? A short screen:", "tokenizer_screen.json",
+                            "The same measurements as the table above, each variant trained for a fifth of the default's "
+                            "steps (or the default's) to rank loss settings cheaply; `run` is again the default run's own tokenizer.")
 
 
 def semantic_steps(r):
@@ -358,8 +369,9 @@ def targets():
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
         *([(f"... trained alone, `{name}` (not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
-            ok(v["psnr"] >= 30 and v["ssim"] >= 0.95), "tokenizer_budget.json")
-           for name, v in (load("tokenizer_budget.json") or {"variants": {}})["variants"].items() if name != "run"]),
+            ok(v["psnr"] >= 30 and v["ssim"] >= 0.95), file)
+           for file in ("tokenizer_budget.json", "tokenizer_screen.json")
+           for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]),
         ("SigLIP stand-in: caption top-1 of 64", ">= 0.90", f(st["semantic"]["retrieval_top1"]),
          ok(st["semantic"]["retrieval_top1"] >= 0.9), "pipeline_default.json"),
         ("IDM after pretraining vs most frequent action", "above", f"{f(pre.get('idm_exact'))} vs {f(pre.get('idm_most_frequent_baseline'))}",
@@ -387,7 +399,7 @@ def report():
              section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
-             section(tokenizer_budget, "tokenizer_budget.json"),
+             section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
              section(semantic_steps, "semantic_steps.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)

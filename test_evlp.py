@@ -366,6 +366,28 @@ def test_lfq_straight_through_gradient_and_entropy_prefers_used_codebook():
     assert evlp.lfq_entropy_loss(spread, group=8) < evlp.lfq_entropy_loss(collapsed, group=8)
 
 
+def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes():
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from tokenizer_budget import partition_bound
+    cfg = evlp.Config()
+    frames = np.random.default_rng(0).integers(0, 2, (2, 64, 64, 3)).astype(np.uint8) * 255
+    V = {"x_next": torch.from_numpy(frames).permute(0, 3, 1, 2).float() / 255, "task": np.array(["stack-all"] * 2)}
+
+    class PatchHash:   # a stand-in encoder: the code of a 4 x 4 patch is its index among the distinct patches
+        def __init__(self, n_codes):
+            self.n_codes = n_codes
+
+        def encode(self, x):
+            u8 = evlp.to_u8(x)
+            p = u8.reshape(len(u8), 16, 4, 16, 4, 3).transpose(0, 1, 3, 2, 4, 5).reshape(-1, 48)
+            ids = np.unique(p, axis=0, return_inverse=True)[1].ravel() % self.n_codes
+            return torch.from_numpy(ids).view(len(u8), 16, 16)
+
+    exact, shared = partition_bound(PatchHash(10 ** 9), V, cfg), partition_bound(PatchHash(7), V, cfg)
+    assert exact["codes_used"] == exact["distinct_patches"] == 2 * 256 and exact["psnr"] == 100.0
+    assert shared["codes_used"] == 7 and shared["psnr"] < 20
+
+
 def test_targets_roundtrip_between_tokenizer_grid_and_planner_positions():
     cfg = tiny_cfg()
     ids = torch.randint(0, 2 ** cfg.tok_bits, (2, cfg.grid, cfg.grid))

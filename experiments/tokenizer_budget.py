@@ -5,17 +5,20 @@ Trains the tokenizer alone on runs/<run>'s demos, once per variant (evlp.Config 
 along its one cosine schedule: held-out reconstruction PSNR / SSIM per family (`evlp.tokenizer_metrics`, every
 held-out next frame). At the end, Algorithm 1 on 256 held-out transitions with the true next frame passed through
 the tokenizer as the "imagined" one: with a perfect tokenizer it would show the real step's change regions and
-score ~1 (`results/subgoal_regions.json` has it for the pipeline's tokenizers). The run's own tokenizer is the
-first row, measured without training. Each variant is saved as it finishes (resumable) to
+score ~1 (`results/subgoal_regions.json` has it for the pipeline's tokenizers); and `partition_bound`: how many codes
+the held-out patches get and the PSNR that code assignment allows. The run's own tokenizer is the first row,
+measured without training. Each variant is saved as it finishes (resumable) to
 results/tokenizer_budget.json.
 """
 import argparse
 import json
 import os
+import shlex
 import sys
 import time
 from dataclasses import asdict, replace
 
+import numpy as np
 import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -44,9 +47,31 @@ def reward_floor(tok, V, n=256):
     return regions(x_t, evlp.to_u8(tok.decode(tok.encode(b["x_next"]))), x_next)
 
 
+@torch.no_grad()
+def partition_bound(tok, V, cfg):
+    """What the encoder's code assignment alone allows: every held-out f x f patch replaced by the mean of the
+    held-out patches that got the same code (a decoder that reads one code, no context). With the 1 x 1 encoder
+    a patch always gets one code, so distinct patches > codes used means patches share codes."""
+    x, f = V["x_next"], cfg.tok_down
+    ids = torch.cat([tok.encode(x[i:i + 256].to(cfg.device)).cpu() for i in range(0, len(x), 256)]).flatten().numpy()
+    real = evlp.to_u8(x)
+    B, G = len(real), cfg.grid
+    patches = real.reshape(B, G, f, G, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(len(ids), -1)
+    codes, inv = np.unique(ids, return_inverse=True)
+    sums = np.zeros((len(codes), patches.shape[1]))
+    np.add.at(sums, inv, patches)
+    mean = np.round(sums / np.bincount(inv)[:, None])[inv].astype(np.uint8)
+    bound = evlp.psnr(real, mean.reshape(B, G, G, f, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(real.shape))
+    fam = evlp._family_of(V["task"])
+    distinct = len(np.unique(np.ascontiguousarray(patches).view(np.dtype((np.void, patches.shape[1])))))
+    return {"distinct_patches": distinct, "codes_used": len(codes), "psnr": float(bound.mean()),
+            "per_family": {k: float(bound[fam == k].mean()) for k in envs.FAMILIES if (fam == k).any()}}
+
+
 def measure(tok, V, cfg):
     m = evlp.tokenizer_metrics(tok, V, cfg)
-    return {"psnr": m["psnr"], "ssim": m["ssim"], "perplexity": m["perplexity"], "per_family": m["per_family"]}
+    return {"psnr": m["psnr"], "ssim": m["ssim"], "perplexity": m["perplexity"], "codes_used": m["codes_used"],
+            "per_family": m["per_family"]}
 
 
 def train(cfg, D, V):
@@ -59,7 +84,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="default", help="runs/<run> gives the demos and the reference tokenizer")
     ap.add_argument("--variants", default="tok_steps=4000", help="';'-separated Config overrides, one variant each")
-    ap.add_argument("--out", default="results/tokenizer_budget.json")
+    ap.add_argument("--out", default="results/tokenizer_budget.json", help="results file (a screen of short runs: its own)")
     args = ap.parse_args()
     torch.set_num_threads(2)
     torch.set_flush_denormal(True)
@@ -67,13 +92,18 @@ def main():
     base = evlp.config_from_dict(json.load(open(os.path.join(run, "metrics.json")))["config"])
     D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join(run, "demos.npz"))))
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    res.update({"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "run": args.run,
+    res.update({"command": "python " + shlex.join(sys.argv), "machine": evlp.machine(), "run": args.run,
                 "heldout_frames": len(V["x_next"])})
     rows = res.setdefault("variants", {})
     if "run" not in rows:
         tok = evlp.Tokenizer(base).eval()
         evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
         rows["run"] = {"overrides": {}, "tok_steps": base.tok_steps, **measure(tok, V, base), "reward_floor": reward_floor(tok, V)}
+    if "partition_bound" not in rows["run"]:   # added later than the row: measured on the same weights
+        tok = evlp.Tokenizer(base).eval()
+        evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
+        rows["run"].update(codes_used=evlp.tokenizer_metrics(tok, V, base)["codes_used"],
+                           partition_bound=partition_bound(tok, V, base))
     for text in filter(None, args.variants.split(";")):
         if text in rows:
             continue
@@ -83,6 +113,7 @@ def main():
         tok, curve = train(cfg, D, V)
         rows[text] = {"overrides": parse_overrides(text), "tok_steps": cfg.tok_steps, "seconds": time.perf_counter() - t0,
                       **curve[-1][1], "curve": curve, "reward_floor": reward_floor(tok, V),
+                      "partition_bound": partition_bound(tok, V, cfg),
                       "config": {k: v for k, v in asdict(cfg).items() if k.startswith("tok_") or k in ("entropy_weight", "fg_weight")}}
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         json.dump(res, open(args.out, "w"), indent=1)
