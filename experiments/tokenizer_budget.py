@@ -95,15 +95,11 @@ def main():
     res.update({"command": "python " + shlex.join(sys.argv), "machine": evlp.machine(), "run": args.run,
                 "heldout_frames": len(V["x_next"])})
     rows = res.setdefault("variants", {})
-    if "run" not in rows:
+    if "partition_bound" not in rows.get("run", {}):   # the run's own tokenizer (rows stored before the bound gain it)
         tok = evlp.Tokenizer(base).eval()
         evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
-        rows["run"] = {"overrides": {}, "tok_steps": base.tok_steps, **measure(tok, V, base), "reward_floor": reward_floor(tok, V)}
-    if "partition_bound" not in rows["run"]:   # added later than the row: measured on the same weights
-        tok = evlp.Tokenizer(base).eval()
-        evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
-        rows["run"].update(codes_used=evlp.tokenizer_metrics(tok, V, base)["codes_used"],
-                           partition_bound=partition_bound(tok, V, base))
+        rows["run"] = {"overrides": {}, "tok_steps": base.tok_steps, "reward_floor": reward_floor(tok, V),
+                       **rows.get("run", {}), **measure(tok, V, base), "partition_bound": partition_bound(tok, V, base)}
     for text in filter(None, args.variants.split(";")):
         if text in rows:
             continue
