@@ -134,9 +134,11 @@ def runs_table(r, title, intro):
 def budget(r):
     return runs_table(r, "Training budget (not in the paper)",
                       "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
-                      "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), and the language planner (w/o Gen, table 5) at the same budget (`long_lang`); "
+                      "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), the language planner (w/o Gen, table 5) at the same budget (`long_lang`) "
+                      "and long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`); "
                       "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
-                      "(`long_lang` trains its own IDM-only pretraining, SFT and language policy).")
+                      "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
+                      "and long_rsft's policy).")
 
 
 def dagger(r):
