@@ -264,8 +264,8 @@ def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity l
 
 def tokenizer_screen(r):
     return tokenizer_budget(r, "Which tokenizer loss setting separates more patches? A short screen:", "tokenizer_screen.json",
-                            "The same measurements as the table above, each variant trained for a fifth of the default's "
-                            "steps (or the default's) to rank loss settings cheaply; `run` is again the default run's own tokenizer.")
+                            "The same measurements as the table above; most variants train for a fifth of the default's steps "
+                            "to rank loss settings cheaply (`steps` says which); `run` is again the default run's own tokenizer.")
 
 
 def semantic_steps(r):

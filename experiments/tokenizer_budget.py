@@ -98,8 +98,8 @@ def main():
     if "partition_bound" not in rows.get("run", {}):   # the run's own tokenizer (rows stored before the bound gain it)
         tok = evlp.Tokenizer(base).eval()
         evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
-        rows["run"] = {"overrides": {}, "tok_steps": base.tok_steps, "reward_floor": reward_floor(tok, V),
-                       **rows.get("run", {}), **measure(tok, V, base), "partition_bound": partition_bound(tok, V, base)}
+        stored = rows.get("run") or {"overrides": {}, "tok_steps": base.tok_steps, "reward_floor": reward_floor(tok, V)}
+        rows["run"] = {**stored, **measure(tok, V, base), "partition_bound": partition_bound(tok, V, base)}
     for text in filter(None, args.variants.split(";")):
         if text in rows:
             continue
