@@ -268,6 +268,13 @@ def tokenizer_screen(r):
                             "to rank loss settings cheaply (`steps` says which); `run` is again the default run's own tokenizer.")
 
 
+def tokenizer_stability(r):
+    return tokenizer_budget(r, "Is entropy_temp = 0.1 stable at a longer schedule?", "tokenizer_stability.json",
+                            "The same measurements as the table above, on " + r["machine"] + ", from that machine's own "
+                            "default run (`run`): the screen's best setting again at 2,000 and 4,000 steps, each at the default "
+                            "peak learning rate and at half of it.")
+
+
 def semantic_steps(r):
     out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
            "The semantic encoder trained alone on the default run's demos from the pipeline's initialization at that seed, "
@@ -341,6 +348,15 @@ def soak(r):
             f"same result each run: {r['same_result_each_run']}."]
 
 
+def best_tokenizers():
+    """The highest held-out PSNR of any tokenizer variant trained alone: at the default's 2,000 steps, and at any budget."""
+    rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json")
+            for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]
+    best = lambda rs: max(rs, key=lambda r: r[2]["psnr"])
+    at_default = [r for r in rows if r[2]["tok_steps"] == 2000]
+    return {**({"2,000 steps": best(at_default)} if at_default else {}), **({"any budget": best(rows)} if rows else {})}
+
+
 def targets():
     """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
     p, b, t1 = load("pipeline_default.json"), load("bench.json"), load("table1.json")
@@ -370,10 +386,8 @@ def targets():
          if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1.json"),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
-        *([(f"... trained alone, `{name}` (not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
-            ok(v["psnr"] >= 30 and v["ssim"] >= 0.95), file)
-           for file in ("tokenizer_budget.json", "tokenizer_screen.json")
-           for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]),
+        *([(f"... best trained alone at {label} (`{name}`, not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
+            ok(v["psnr"] >= 30 and v["ssim"] >= 0.95), file) for label, (file, name, v) in best_tokenizers().items()]),
         ("SigLIP stand-in: caption top-1 of 64", ">= 0.90", f(st["semantic"]["retrieval_top1"]),
          ok(st["semantic"]["retrieval_top1"] >= 0.9), "pipeline_default.json"),
         ("IDM after pretraining vs most frequent action", "above", f"{f(pre.get('idm_exact'))} vs {f(pre.get('idm_most_frequent_baseline'))}",
@@ -402,6 +416,7 @@ def report():
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
              section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
+             section(tokenizer_stability, "tokenizer_stability.json"),
              section(semantic_steps, "semantic_steps.json"),
              section(bench, "bench.json"), section(soak, "soak.json")]
     return "\n\n".join("\n".join(p) for p in parts if p)
