@@ -37,6 +37,11 @@ STALE = ("`*`: measured on the first held-out rows only, which are stacking tran
          "were not kept, so it could not be measured again on all 20 tasks).")
 
 
+def stale(r):
+    """The `*` footnote, under a table that has a row measured the old way."""
+    return ["", STALE] if any(not v.get("heldout_tasks") for v in r["runs"].values()) else []
+
+
 def machine(res):
     return res.get("machine", "the session-2 machine (CPU model not recorded)")
 
@@ -105,7 +110,7 @@ def table1(r):
         p = v["policy"]
         out.append(row(k, f(v.get("valid")), f(v.get("exact")), f(v.get("psnr"), 2), f(v.get("ssim")), f(v.get("reward")),
                        p["mode"], held(v, f(p["pick_acc"])), held(v, f(p["place_acc"])), f(v.get("seconds"), 0)))
-    return out + ["", STALE]
+    return out + stale(r)
 
 
 def ablations(r):
@@ -115,7 +120,7 @@ def ablations(r):
         ns = v.get("next_state") or {}
         out.append(row(k, f(v["sr_mean"]), f((v.get("oracle_actor") or {}).get("sr_mean")), f(v.get("valid")), f(v.get("plan_exact")),
                        f"{f(v.get('psnr'), 2)} / {f(v.get('ssim'))}", held(v, f"{f(ns.get('psnr'), 2)} / {f(ns.get('ssim'))}")))
-    return out + ["", STALE]
+    return out + stale(r)
 
 
 def runs_table(r, title, intro):
