@@ -3,7 +3,8 @@
 Times (2 threads, untrained weights at the default config, real demo frames from envs.collect) a tokenizer step
 (batch 64) and an SFT step (batch 24) with their top torch.profiler ops; the attention of one SFT layer with
 SDPA + boolean block mask (what evlp uses), SDPA + float mask and explicit softmax attention; contiguous vs
-channels-last tokenizer training and decoding. Writes results/profile_steps.json.
+channels-last tokenizer training and decoding; float32 vs bfloat16 autocast (fast only where the CPU has AMX or
+AVX-512 BF16). Writes results/profile_steps.json.
 """
 import json
 import os
@@ -94,6 +95,20 @@ def main():
         ids = t.encode(xx[:8])
         res["tokenizer_channels_last"][name] = {"train_step_s": seconds(step),
                                                 "decode_8_ms": 1000 * seconds(lambda: t.decode(ids), n=30)}
+    # bfloat16 autocast (numerics change: not used by evlp, measured as a lever)
+    res["bf16_autocast"] = {}
+    for name, dtype in (("float32", None), ("bfloat16", torch.bfloat16)):
+        def amp(fn):
+            def run():
+                with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
+                    return fn()
+            return run
+        t = evlp.Tokenizer(cfg)
+        ids = t.encode(x[:8])
+        res["bf16_autocast"][name] = {
+            "tokenizer_step_s": seconds(train_step(t, amp(lambda: evlp.tokenizer_loss(t, x, cfg)[0]))),
+            "sft_step_s": seconds(train_step(model, amp(lambda: evlp.sft_loss(model, b)[0]))),
+            "decode_8_ms": 1000 * seconds(amp(lambda: t.decode(ids)), n=30)}
     os.makedirs("results", exist_ok=True)
     json.dump(res, open("results/profile_steps.json", "w"), indent=1)
     print(json.dumps(res, indent=1))
