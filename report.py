@@ -312,12 +312,13 @@ def compressibility(r):
 
 
 def last_stage_lr():
-    runs = {n: load(f"pipeline_{n}.json") for n in ("default", "lastlr_rsft", "lastlr_sftmore")}
+    runs = {n: load(f"pipeline_{n}.json") for n in ("default_amd", "lastlr_rsft", "lastlr_sftmore")}
     if any(r is None for r in runs.values()):
         return []
-    sft = runs["default"]["stages"]["planner_sft"]
-    out = ["### The last planner stage's learning rate (`results/pipeline_{default,lastlr_rsft,lastlr_sftmore}.json`)",
-           "The lastlr runs start from `runs/default`'s stages up to SFT and its policy (copied into `runs/<name>/`), then "
+    sft = runs["default_amd"]["stages"]["planner_sft"]
+    out = ["### The last planner stage's learning rate (`results/pipeline_{default_amd,lastlr_rsft,lastlr_sftmore}.json`)",
+           "The lastlr runs start from session 3's `runs/default` (`default_amd`: `python evlp.py` on the AMD EPYC machine) "
+           "stages up to SFT and its policy (copied into `runs/<name>/`), then "
            "`python evlp.py --name lastlr_rsft --last_lr 2e-4` and `python evlp.py --name lastlr_sftmore --last_lr 2e-4 --rl false`. "
            f"Held-out plan exact of the shared SFT checkpoint: {f(sft['plan_exact'])}.", "",
            header("run", "last stage", "peak LR", "held-out plan exact", "held-out subgoal reward", "closed-loop SR", "LA valid")]
