@@ -96,19 +96,19 @@ def main():
         res["tokenizer_channels_last"][name] = {"train_step_s": seconds(step),
                                                 "decode_8_ms": 1000 * seconds(lambda: t.decode(ids), n=30)}
     # bfloat16 autocast (numerics change: not used by evlp, measured as a lever)
+    def autocast(fn, dtype):
+        def run():
+            with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
+                return fn()
+        return run
     res["bf16_autocast"] = {}
     for name, dtype in (("float32", None), ("bfloat16", torch.bfloat16)):
-        def amp(fn):
-            def run():
-                with torch.autocast("cpu", dtype=dtype, enabled=dtype is not None):
-                    return fn()
-            return run
         t = evlp.Tokenizer(cfg)
         ids = t.encode(x[:8])
         res["bf16_autocast"][name] = {
-            "tokenizer_step_s": seconds(train_step(t, amp(lambda: evlp.tokenizer_loss(t, x, cfg)[0]))),
-            "sft_step_s": seconds(train_step(model, amp(lambda: evlp.sft_loss(model, b)[0]))),
-            "decode_8_ms": 1000 * seconds(amp(lambda: t.decode(ids)), n=30)}
+            "tokenizer_step_s": seconds(train_step(t, autocast(lambda: evlp.tokenizer_loss(t, x, cfg)[0], dtype))),
+            "sft_step_s": seconds(train_step(model, autocast(lambda: evlp.sft_loss(model, b)[0], dtype))),
+            "decode_8_ms": 1000 * seconds(autocast(lambda: t.decode(ids), dtype), n=30)}
     os.makedirs("results", exist_ok=True)
     json.dump(res, open("results/profile_steps.json", "w"), indent=1)
     print(json.dumps(res, indent=1))
