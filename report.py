@@ -165,8 +165,10 @@ def vision(r):
                       "The default against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
                       "so that every letter glyph lies whole inside some position's window, and against one-pass queries that "
                       "start from x_t's context token at their position instead of from the learnable query alone "
-                      "(`--query_from_image true`, a copy prior the paper does not have); same demos, tokenizer, semantic "
-                      "encoder and policy, each its own pretraining, SFT and RSFT.")
+                      "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
+                      "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~3x the planner's compute); "
+                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
+                      "Rows that say their machine ran on it (`machine` in the file); the others on the AMD EPYC one.")
 
 
 def word_errors(r):
@@ -185,10 +187,12 @@ def letter_probe(r):
     out = [f"### Where the letter is lost: `{r['command']}` (`results/letter_probe.json`)",
            "A linear probe (logistic regression) fit on letter tiles of train-seed frames of the 9 letter tasks and scored on "
            "test-seed frames, at each stage of the planner's vision path (`--untrained --width 512`: the run's encoders "
-           "with a freshly initialized, 512-wide planner).", "", header("run", "stage", "dims", "letter (26-way)", "colour")]
+           "with a freshly initialized, 512-wide planner). The CPU each run's probe ran on is under its name.", "",
+           header("run", "stage", "dims", "letter (26-way)", "colour")]
     for run, v in r["runs"].items():
+        cpu = v.get("machine", r.get("machine", "")).split(" @")[0]
         for k, (stage, s) in enumerate(v["stages"].items()):
-            out.append(row(run if k == 0 else "", stage, s["dims"], f(s["letter_acc"]), f(s["colour_acc"])))
+            out.append(row({0: run, 1: cpu}.get(k, ""), stage, s["dims"], f(s["letter_acc"]), f(s["colour_acc"])))
     return out
 
 

@@ -43,6 +43,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
         "query_xt": dict(query_from_image=True),   # ... or when each query starts from x_t's token (a copy prior)
+        "wide": dict(d_model=256),   # ... or when the backbone and the adapter's output are twice as wide
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -95,7 +96,7 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
                               episodes=cfg.eval_episodes)
                 row["oracle_actor"] = {"sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"]}
             row.update(_heldout_row(m, cfg))
-            row["seconds"] = m["seconds"]["total"]
+            row["seconds"], row["machine"] = m["seconds"]["total"], machine()
             if "dagger_rollouts" in m:   # train-seed SR of the system each DAgger round rolled out
                 row["dagger_rollouts"] = m["dagger_rollouts"]
             runs[key] = row

@@ -712,6 +712,7 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     for fam in (*envs.FAMILIES, "mean"):
         assert 0 <= res["systems"]["evlp_rsft"][fam]["mean"] <= 1 and res["systems"]["evlp_rsft"][fam]["std"] == 0
     assert "oracle_actor" in res["runs"]["evlp_rsft/seed0"] and "oracle_actor" not in res["runs"]["end_to_end/seed0"]
+    assert res["runs"]["evlp_rsft/seed0"]["machine"] == evlp.machine()   # timings differ ~3x between CPUs
     assert not os.path.exists(tmp_path / "runs" / "table1_s0_end_to_end" / "planner_sft.pt")   # no planner trained
     t0 = time.perf_counter()
     again = tables.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
@@ -754,6 +755,8 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
     own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
+    wide = share("vision", "wide")              # another width: the encoders and the policy, no planner stage
+    assert ("ref", "tokenizer.pt") in wide and ("ref", "policy_multimodal.pt") in wide and not any("planner" in f for _, f in wide)
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):

@@ -112,9 +112,12 @@ def main():
     if args.untrained:   # is the letter lost by the adapter's shape, or by what SFT trains it to keep?
         model = evlp.EVLP(evlp.replace(cfg, d_model=args.width or cfg.d_model), tok, sem).eval()
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    res.setdefault("runs", {})
+    for row in res.setdefault("runs", {}).values():   # rows written before each said its machine
+        row.setdefault("machine", res.get("machine"))
     res.update({"command": "python experiments/letter_probe.py", "machine": evlp.machine()})
-    res["runs"][args.run + " (encoders)" * args.encoders_only + f" (untrained planner{f', d_model {args.width}' if args.width else ''})" * args.untrained] = out = {"command": "python " + " ".join(sys.argv), "stages": {}}
+    key = args.run + " (encoders)" * args.encoders_only
+    key += f" (untrained planner{f', d_model {args.width}' if args.width else ''})" * args.untrained
+    res["runs"][key] = out = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "stages": {}}
     parts = {}
     for split, seeds in (("train", range(0, 2 * args.episodes, 2)), ("test", range(10001, 10001 + 2 * args.episodes, 2))):
         x, instr, rows = tiles(seeds)
