@@ -5,6 +5,7 @@ Every number in README.md's generated block comes from a file in results/, which
 """
 import json
 import os
+import statistics
 import sys
 
 FAMILIES = ("stacking", "sort", "matching", "shape", "orders", "spell")
@@ -114,9 +115,21 @@ def table1(r):
 
 
 def ablations(r):
-    out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`, the variants run so far)", "",
-           header("run", "SR", "oracle-actor SR", "LA valid", "held-out plan exact", "subgoal PSNR / SSIM", "next-state PSNR / SSIM (table 4)")]
-    for k, v in r["runs"].items():
+    seeds = lambda k: sorted(s.split("/seed")[1] for s in r["runs"] if s.split("/")[0] == k)
+    systems = sorted({k.split("/")[0] for k in r["runs"]})
+    out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`)",
+           "Seed 0 shares session 3's `runs/default` (the AMD EPYC machine; C: session 2's machine), seed 1 the default config "
+           "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`). First each system over its seeds (mean +- std), "
+           "then every run.", "", header("system", "seeds", "SR", "oracle-actor SR", "held-out plan exact")]
+    for k in systems:
+        vals = lambda get: [x for x in (get(r["runs"][f"{k}/seed{s}"]) for s in seeds(k)) if x is not None]
+        ms = lambda xs: ("-" if not xs else f"{xs[0]:.3f} (one seed)" if len(xs) == 1
+                         else f"{statistics.mean(xs):.3f} +- {statistics.pstdev(xs):.3f}")
+        out.append(row(k, ",".join(seeds(k)), ms(vals(lambda v: v["sr_mean"])),
+                       ms(vals(lambda v: (v.get("oracle_actor") or {}).get("sr_mean"))), ms(vals(lambda v: v.get("plan_exact")))))
+    out += ["", header("run", "SR", "oracle-actor SR", "LA valid", "held-out plan exact", "subgoal PSNR / SSIM",
+                       "next-state PSNR / SSIM (table 4)")]
+    for k, v in sorted(r["runs"].items()):
         ns = v.get("next_state") or {}
         out.append(row(k, f(v["sr_mean"]), f((v.get("oracle_actor") or {}).get("sr_mean")), f(v.get("valid")), f(v.get("plan_exact")),
                        f"{f(v.get('psnr'), 2)} / {f(v.get('ssim'))}", held(v, f"{f(ns.get('psnr'), 2)} / {f(ns.get('ssim'))}")))
@@ -171,9 +184,9 @@ def vision(r):
                       "Rows that say their machine ran on it (`machine` in the file); the others on the AMD EPYC one.")
 
 
-def word_errors(r):
+def word_errors(r, name="word_errors.json"):
     parts = ("exact", "on_table", "object", "colour", "identity", "target")
-    out = [f"### Which words are wrong: `{r['command']}` (`results/word_errors.json`)",
+    out = [f"### Which words are wrong: `{r['command']}` (`results/{name}`)",
            "Greedy plans on held-out demo states (all 20 tasks) split into their parts: the whole action, an object that is on "
            "the table at all, the right object, its colour, its letter / size, the right target.", "",
            header("run", "family", *parts)]
@@ -422,7 +435,8 @@ def report():
         return fn(r) if r is not None else []
     parts = [targets(), world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
-             section(word_errors, "word_errors.json"), section(letter_probe, "letter_probe.json"),
+             section(word_errors, "word_errors.json"),
+             section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"), section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
              section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
