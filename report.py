@@ -180,7 +180,7 @@ def vision(r):
                       "start from x_t's context token at their position instead of from the learnable query alone "
                       "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
                       "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~2.5x the planner's compute), "
-                      "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`); "
+                      "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`); "
                       "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                       "Rows that say their machine ran on it (`machine` in the file); the others on the AMD EPYC one.")
 

@@ -45,6 +45,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "query_xt": dict(query_from_image=True),   # ... or when each query starts from x_t's token (a copy prior)
         "wide": dict(d_model=256),   # ... or when the backbone and the adapter's output are twice as wide
         "wide_lr": dict(d_model=256, lr=1e-3),   # ... at half the peak LR (wider nets usually want a lower one)
+        "half_lr": dict(lr=1e-3),   # the default width at that LR: which of the two makes wide_lr's difference
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
