@@ -143,6 +143,7 @@ def runs_table(r, title, intro):
                              "subgoal PSNR", "policy pick / place")]
     for k, v in r["runs"].items():
         p = v["policy"]
+        k += f" ({v['machine'].split('(')[0].split()[0]})" if v.get("machine") else ""   # e.g. "(Intel)"
         out.append(row(k, *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"]),
                        f((v.get("oracle_actor") or {}).get("sr_mean")), f"{f(v.get('valid'))} / {f(v.get('exact'))}",
                        f(v.get("plan_exact")), f(v.get("psnr"), 2), held(v, f"{f(p['pick_acc'])} / {f(p['place_acc'])}")))
@@ -182,7 +183,8 @@ def vision(r):
                       "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~2.5x the planner's compute), "
                       "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`); "
                       "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
-                      "Rows that say their machine ran on it (`machine` in the file); the others on the AMD EPYC one.")
+                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run (`runs/default` "
+                      "at seed 0: SR 0.033, oracle-actor 0.068); the others on the AMD EPYC one, against its A_full rows.")
 
 
 def word_errors(r, name="word_errors.json"):
