@@ -47,6 +47,11 @@ def machine(res):
     return res.get("machine", "the session-2 machine (CPU model not recorded)")
 
 
+def cpu(machine_text):
+    """A machine string's vendor, e.g. "Intel" or "AMD": the tag a table row or probe row carries."""
+    return machine_text.split("(")[0].split()[0] if machine_text else ""
+
+
 def world():
     path = "results/world_check.txt"
     if not os.path.exists(path):
@@ -143,7 +148,7 @@ def runs_table(r, title, intro):
                              "subgoal PSNR", "policy pick / place")]
     for k, v in r["runs"].items():
         p = v["policy"]
-        k += f" ({v['machine'].split('(')[0].split()[0]})" if v.get("machine") else ""   # e.g. "(Intel)"
+        k += f" ({cpu(v['machine'])})" if v.get("machine") else ""
         out.append(row(k, *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"]),
                        f((v.get("oracle_actor") or {}).get("sr_mean")), f"{f(v.get('valid'))} / {f(v.get('exact'))}",
                        f(v.get("plan_exact")), f(v.get("psnr"), 2), held(v, f"{f(p['pick_acc'])} / {f(p['place_acc'])}")))
@@ -206,9 +211,8 @@ def letter_probe(r):
            "with a freshly initialized, 512-wide planner). The CPU each run's probe ran on is under its name.", "",
            header("run", "stage", "dims", "letter (26-way)", "colour")]
     for run, v in r["runs"].items():
-        cpu = v.get("machine", r.get("machine", "")).split(" @")[0]
         for k, (stage, s) in enumerate(v["stages"].items()):
-            out.append(row({0: run, 1: cpu}.get(k, ""), stage, s["dims"], f(s["letter_acc"]), f(s["colour_acc"])))
+            out.append(row({0: run, 1: cpu(v.get("machine", r.get("machine", "")))}.get(k, ""), stage, s["dims"], f(s["letter_acc"]), f(s["colour_acc"])))
     return out
 
 
