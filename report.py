@@ -179,17 +179,38 @@ def dagger(r):
     return out
 
 
+INTEL_DEFAULT = {0: ("table1.json", "evlp_rsft/seed0"), 1: ("ablations.json", "A_full/seed1"),
+                 2: ("ablations.json", "A_full/seed2")}   # the default config trained on the Intel machine, per seed
+
+
 def vision(r):
-    return runs_table(r, "Can the planner read letters? (not in the paper)",
-                      "The default against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
-                      "so that every letter glyph lies whole inside some position's window, and against one-pass queries that "
-                      "start from x_t's context token at their position instead of from the learnable query alone "
-                      "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
-                      "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~2.5x the planner's compute), "
-                      "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`); "
-                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
-                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run (`runs/default` "
-                      "at seed 0: SR 0.033, oracle-actor 0.068); the others on the AMD EPYC one, against its A_full rows.")
+    out = runs_table(r, "Can the planner read letters? (not in the paper)",
+                     "The default against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
+                     "so that every letter glyph lies whole inside some position's window, and against one-pass queries that "
+                     "start from x_t's context token at their position instead of from the learnable query alone "
+                     "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
+                     "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~2.5x the planner's compute), "
+                     "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`); "
+                     "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
+                     "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
+                     "(the next table); the others on the AMD EPYC one, against its A_full rows.")
+    bases = {s: (load(file) or {"runs": {}})["runs"].get(key) for s, (file, key) in INTEL_DEFAULT.items()}
+    intel = {}
+    for k, v in r["runs"].items():
+        system, seed = k.split("/seed")
+        if v.get("machine") and bases.get(int(seed)):
+            intel.setdefault(system, []).append((seed, v, bases[int(seed)]))
+    if not intel:
+        return out
+    ms = lambda xs: f"{statistics.mean(xs):.3f}" + (f" +- {statistics.pstdev(xs):.3f}" if len(xs) > 1 else "")
+    pair = lambda rows, get: f"{ms([get(v) for _, v, _ in rows])} vs {ms([get(b) for _, _, b in rows])}"
+    out += ["", "The Intel rows against the default config trained on the same machine at the same seeds (seed 0: "
+            "table 1's evlp_rsft, seeds 1 and 2: the ablations' A_full), mean +- std over the seeds:", "",
+            header("system", "seeds", "SR vs default", "oracle-actor SR vs default", "held-out plan exact vs default")]
+    for system, rows in intel.items():
+        out.append(row(system, ",".join(s for s, _, _ in rows), pair(rows, lambda v: v["sr_mean"]),
+                       pair(rows, lambda v: v["oracle_actor"]["sr_mean"]), pair(rows, lambda v: v["plan_exact"])))
+    return out
 
 
 def word_errors(r, name="word_errors.json"):

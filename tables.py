@@ -46,6 +46,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "wide": dict(d_model=256),   # ... or when the backbone and the adapter's output are twice as wide
         "wide_lr": dict(d_model=256, lr=1e-3),   # ... at half the peak LR (wider nets usually want a lower one)
         "half_lr": dict(lr=1e-3),   # the default width at that LR: which of the two makes wide_lr's difference
+        "quarter_lr": dict(lr=5e-4),   # ... and at a quarter of it: does the trend go on?
+        "half_lr_qxt": dict(lr=1e-3, query_from_image=True),   # the two cheap levers together
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
