@@ -1468,8 +1468,9 @@ def _time(fn, repeat=3):
 
 
 @torch.no_grad()
-def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
-    """Seconds to produce K decoded subgoal images for one observation, one-pass vs AR, SAME weights."""
+def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False):
+    """Seconds to produce K decoded subgoal images for one observation, one-pass vs AR, SAME weights. AR draws
+    the K images as one batch of K sequences; with sequential_ar also as K single-image passes."""
     one = EVLP(replace(cfg, ar=False), tok, sem).eval()
     ar = EVLP(replace(cfg, ar=True), tok, sem).eval()
     if weights is not None:
@@ -1487,6 +1488,12 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None):
     for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
         ids = one.plan(x, instr, k=k, greedy=False, text=False)[1]
         out[f"decode_{k}_s"] = _time(lambda: tok.decode(targets_to_ids(ids[0], cfg)), repeat=3)
+    if sequential_ar:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
+        k = max(k_list)
+        def run_seq():
+            ids = torch.cat([ar.plan(x, instr, k=1, greedy=False, text=False)[1] for _ in range(k)], 1)
+            tok.decode(targets_to_ids(ids[0], cfg))
+        out[f"ar_sequential_{k}_s"] = _time(run_seq, repeat=1)
     return out
 
 
@@ -1519,10 +1526,11 @@ def bench(quick_mode=False, out_path=None):
         w = torch.load(ck, map_location="cpu", weights_only=True)["state"]["planner"]
         weights, res["weights"] = w, ck
     res["n_tokens"] = cfg.n_pos
-    res.update(sampling_times(cfg, tok, sem, (1, 8), weights))
+    res.update(sampling_times(cfg, tok, sem, (1, 8), weights, sequential_ar=True))
     res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
     res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]
     res["ar_over_onepass_8_before_decoding"] = (res["ar_8_s"] - res["decode_8_s"]) / (res["onepass_8_s"] - res["decode_8_s"])
+    res["ar_sequential_over_onepass_8"] = res["ar_sequential_8_s"] / res["onepass_8_s"]
     # scaling with K (one-pass; AR at K = 1, 8 above) and with N (group size changes the positions)
     ks = (1, 4, 16, 64) if not quick_mode else (1, 8)
     kt = sampling_times(cfg, tok, sem, ks)
@@ -1577,6 +1585,8 @@ def print_bench(res):
           f"AR/one-pass at K=8 = {res['ar_over_onepass_8']:.1f}x (target >= 20; paper 328x)")
     print(f"decoding 8 images {res['decode_8_s']:.4f} s, paid by both; before decoding AR/one-pass = "
           f"{res['ar_over_onepass_8_before_decoding']:.1f}x")
+    print(f"AR drawing the 8 images one after another (the paper's protocol): {res['ar_sequential_8_s']:.4f} s, "
+          f"{res['ar_sequential_over_onepass_8']:.1f}x one-pass")
     print(f"reward {res['reward_ms']:.3f} ms/triple | env {res['env_env_steps_per_s']:.0f} steps/s | "
           f"collect {res['env_collect_episodes_per_s']:.0f} episodes/s | peak RSS {res['peak_rss_mb']:.0f} MB")
     print("training samples/s: " + ", ".join(f"{k} {v:.0f}" for k, v in res["train_samples_per_s"].items()))

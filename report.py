@@ -124,7 +124,8 @@ def ablations(r):
     systems = sorted({k.split("/")[0] for k in r["runs"]})
     out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`)",
            "Seed 0 shares session 3's `runs/default` (the AMD EPYC machine; C: session 2's machine), seed 1 the default config "
-           "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`). First each system over its seeds (mean +- std), "
+           "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`; seed 2 has only A_full, also Intel: the vision "
+           "table's seed-2 base). First each system over its seeds (mean +- std), "
            "then every run.", "", header("system", "seeds", "SR", "oracle-actor SR", "held-out plan exact")]
     for k in systems:
         vals = lambda get: [x for x in (get(r["runs"][f"{k}/seed{s}"]) for s in seeds(k)) if x is not None]
@@ -190,7 +191,8 @@ def vision(r):
                      "start from x_t's context token at their position instead of from the learnable query alone "
                      "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
                      "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~2.5x the planner's compute), "
-                     "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`); "
+                     "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`), "
+                     "at a quarter of it (`quarter_lr`: `--lr 5e-4`) and at half of it with the copy-prior queries (`half_lr_qxt`); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
@@ -381,10 +383,13 @@ def bench(r):
             f"Measured on {machine(r)}, weights {r.get('weights', 'untrained')}, N = {r['n_tokens']} image positions.", "",
             header("seconds for", "1 subgoal image", "8 subgoal images"),
             row("one-pass head", f(r["onepass_1_s"], 4), f(r["onepass_8_s"], 4)),
-            row("EVLP-AR (KV cache)", f(r["ar_1_s"], 4), f(r["ar_8_s"], 4)),
+            row("EVLP-AR (KV cache; the 8 as one batch)", f(r["ar_1_s"], 4), f(r["ar_8_s"], 4)),
+            *([row("EVLP-AR, the 8 one after another (as table 6)", f(r["ar_1_s"], 4), f(r["ar_sequential_8_s"], 4))]
+              if "ar_sequential_8_s" in r else []),
             row("paper table 6 (1.5B, GPU)", "one-pass 0.11, AR 5.33", "one-pass 0.13, AR 42.64"), "",
             f"One-pass 8/1 = {r['onepass_8_over_1']:.2f}x (target <= 1.3). AR / one-pass at K = 8: {r['ar_over_onepass_8']:.1f}x "
-            "(target >= 20)" + (f"; both include decoding the 8 images ({r['decode_8_s'] * 1000:.1f} ms), without which it is "
+            "(target >= 20) with the K sequences batched" + (f", {r['ar_sequential_over_onepass_8']:.1f}x drawn one after another"
+                                                           if "ar_sequential_8_s" in r else "") + (f"; both include decoding the 8 images ({r['decode_8_s'] * 1000:.1f} ms), without which it is "
                                 f"{r['ar_over_onepass_8_before_decoding']:.1f}x" if "decode_8_s" in r else "") + ". AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
             + "; over K at N = 64: " + ", ".join(f"K={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in k.items())
             + f". Dynamic reward {r['reward_ms']:.2f} ms per triple (target <= 1). World {r['env_env_steps_per_s']:.0f} pick-place "
@@ -448,6 +453,9 @@ def targets():
         ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), "bench.json"),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), "bench.json"),
+        *([("... AR drawing the 8 one after another, as table 6 does (42.64 s = 8 x 5.33 s)", ">= 20x",
+            f"{b['ar_sequential_over_onepass_8']:.1f}x", ok(b["ar_sequential_over_onepass_8"] >= 20), "bench.json")]
+          if "ar_sequential_over_onepass_8" in b else []),
         ("AR / one-pass grows with N", "growing", ", ".join(f"N={n}: {v:.1f}x" for n, v in sorted(n_ar.items())), ok(growing), "bench.json"),
         ("world steps/s with rendering", ">= 1000", f"{b['env_env_steps_per_s']:.0f}", ok(b["env_env_steps_per_s"] >= 1000), "bench.json"),
         ("demo collection, episodes/s", ">= 50", f"{b['env_collect_episodes_per_s']:.0f}", ok(b["env_collect_episodes_per_s"] >= 50), "bench.json"),

@@ -411,6 +411,13 @@ def test_one_pass_k_samples_cost_exactly_one_backbone_forward(parts):
     assert len(calls) == 1 + cfg.n_pos, "AR needs the prefix plus one forward per image position"
 
 
+def test_sampling_times_reports_batched_and_sequential_ar(parts):
+    cfg, _, tok, sem = parts
+    t = evlp.sampling_times(cfg, tok, sem, (1, 2), sequential_ar=True)
+    keys = {"onepass_1_s", "onepass_2_s", "ar_1_s", "ar_2_s", "decode_1_s", "decode_2_s", "ar_sequential_2_s"}
+    assert set(t) == keys and all(v > 0 for v in t.values())
+
+
 @pytest.mark.parametrize("query_from_image", [False, True])
 def test_plan_matches_teacher_forced_forward_one_pass(parts, query_from_image):
     cfg, D, tok, sem = parts
