@@ -1585,8 +1585,9 @@ def print_bench(res):
           f"AR/one-pass at K=8 = {res['ar_over_onepass_8']:.1f}x (target >= 20; paper 328x)")
     print(f"decoding 8 images {res['decode_8_s']:.4f} s, paid by both; before decoding AR/one-pass = "
           f"{res['ar_over_onepass_8_before_decoding']:.1f}x")
-    print(f"AR drawing the 8 images one after another (the paper's protocol): {res['ar_sequential_8_s']:.4f} s, "
-          f"{res['ar_sequential_over_onepass_8']:.1f}x one-pass")
+    if "ar_sequential_8_s" in res:   # bench files from before 2026-12-16 lack it
+        print(f"AR drawing the 8 images one after another (the paper's protocol): {res['ar_sequential_8_s']:.4f} s, "
+              f"{res['ar_sequential_over_onepass_8']:.1f}x one-pass")
     print(f"reward {res['reward_ms']:.3f} ms/triple | env {res['env_env_steps_per_s']:.0f} steps/s | "
           f"collect {res['env_collect_episodes_per_s']:.0f} episodes/s | peak RSS {res['peak_rss_mb']:.0f} MB")
     print("training samples/s: " + ", ".join(f"{k} {v:.0f}" for k, v in res["train_samples_per_s"].items()))
