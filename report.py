@@ -379,6 +379,12 @@ def last_stage_lr():
 
 def bench(r):
     k, n = r["scaling_k"], r["scaling_n"]
+    ratio_8 = f"{r['ar_over_onepass_8']:.1f}x (target >= 20) with the K sequences batched"
+    if "ar_sequential_8_s" in r:
+        ratio_8 += f", {r['ar_sequential_over_onepass_8']:.1f}x drawn one after another"
+    if "decode_8_s" in r:
+        ratio_8 += (f"; both include decoding the 8 images ({r['decode_8_s'] * 1000:.1f} ms), without which it is "
+                    f"{r['ar_over_onepass_8_before_decoding']:.1f}x")
     return [f"### Sampling efficiency and throughput: `{r['command']}` (`results/bench.json`, `results/bench.png`)",
             f"Measured on {machine(r)}, weights {r.get('weights', 'untrained')}, N = {r['n_tokens']} image positions.", "",
             header("seconds for", "1 subgoal image", "8 subgoal images"),
@@ -387,10 +393,8 @@ def bench(r):
             *([row("EVLP-AR, the 8 one after another (as table 6)", f(r["ar_1_s"], 4), f(r["ar_sequential_8_s"], 4))]
               if "ar_sequential_8_s" in r else []),
             row("paper table 6 (1.5B, GPU)", "one-pass 0.11, AR 5.33", "one-pass 0.13, AR 42.64"), "",
-            f"One-pass 8/1 = {r['onepass_8_over_1']:.2f}x (target <= 1.3). AR / one-pass at K = 8: {r['ar_over_onepass_8']:.1f}x "
-            "(target >= 20) with the K sequences batched" + (f", {r['ar_sequential_over_onepass_8']:.1f}x drawn one after another"
-                                                           if "ar_sequential_8_s" in r else "") + (f"; both include decoding the 8 images ({r['decode_8_s'] * 1000:.1f} ms), without which it is "
-                                f"{r['ar_over_onepass_8_before_decoding']:.1f}x" if "decode_8_s" in r else "") + ". AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
+            f"One-pass 8/1 = {r['onepass_8_over_1']:.2f}x (target <= 1.3). AR / one-pass at K = 8: {ratio_8}. "
+            "AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
             + "; over K at N = 64: " + ", ".join(f"K={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in k.items())
             + f". Dynamic reward {r['reward_ms']:.2f} ms per triple (target <= 1). World {r['env_env_steps_per_s']:.0f} pick-place "
             f"steps/s with rendering, {r['env_collect_episodes_per_s']:.0f} demo episodes/s. Training samples/s: "
