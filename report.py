@@ -196,7 +196,8 @@ def vision(r):
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
-    bases = {s: (load(file) or {"runs": {}})["runs"].get(key) for s, (file, key) in INTEL_DEFAULT.items()}
+    files = {file: load(file) or {"runs": {}} for file, _ in INTEL_DEFAULT.values()}
+    bases = {s: files[file]["runs"].get(key) for s, (file, key) in INTEL_DEFAULT.items()}
     intel = {}
     for k, v in r["runs"].items():
         system, seed = k.split("/seed")
