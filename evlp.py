@@ -68,6 +68,7 @@ class Config:
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     adapter_kernel: int = 0         # conv-pooling adapter kernel in tokens: 0 = g; > g also sees the neighbours
+    adapter_hidden: int = 0         # not in the paper: > 0 puts a 3x3 conv + GELU of this width before the pooling
     head_bits: int = 8              # each token id is predicted as tok_bits/head_bits factorized sub-ids
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
@@ -359,7 +360,9 @@ class VisionTower(nn.Module):
         k, g = cfg.adapter_kernel or cfg.group, cfg.group   # padding keeps (S/f)/g positions per side
         if k < g:
             raise ValueError(f"adapter_kernel {k} must be 0 or >= group {g}")
-        self.adapter = nn.Conv2d(c_in, cfg.d_model, k, stride=g, padding=(k - g + 1) // 2)
+        h = cfg.adapter_hidden   # a nonlinear layer that can assemble a glyph spread over 3 x 3 tokens first
+        pool = nn.Conv2d(h or c_in, cfg.d_model, k, stride=g, padding=(k - g + 1) // 2)
+        self.adapter = nn.Sequential(nn.Conv2d(c_in, h, 3, padding=1), nn.GELU(), pool) if h else pool
 
     def forward(self, x):                        # (B, 3, S, S) -> (B, N, d)
         feats = []
@@ -863,8 +866,9 @@ def per_family(hits, tasks):
 ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
     "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "head_bits"),
     "semantic": ("image_size", "tok_down", "sem_dim"),
-    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "adapter_kernel", "head_bits", "d_model",
-                "n_layer", "n_head", "use_semantic", "use_spatial", "ar", "query_from_image"),
+    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "adapter_kernel",
+                "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic", "use_spatial", "ar",
+                "query_from_image"),
     "policy": ("image_size", "policy_width"),
 }
 
