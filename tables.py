@@ -39,6 +39,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_no_last": dict(sft_steps=3600, policy_steps=1800, rsft_steps=0),   # the SFT checkpoint itself
         "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
         "long_qxt": dict(sft_steps=3600, policy_steps=1800, query_from_image=True),   # ... with the copy-prior queries
+        "long_half_lr": dict(sft_steps=3600, policy_steps=1800, lr=1e-3),   # ... at half the peak LR
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -57,7 +58,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     **{s: ("planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt") for s in ("dagger_r2", "control_r2", "dagger_r4", "control_r4")},
     "long_rsft": ("planner_pretrain.pt",),   # "system/file": from that system's run of the same table and seed
     **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
-    "long_qxt": ("long_rsft/policy_multimodal.pt",),   # the policy does not depend on the planner
+    **{s: ("long_rsft/policy_multimodal.pt",) for s in ("long_qxt", "long_half_lr")},   # the policy does not depend on the planner
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder

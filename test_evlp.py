@@ -396,6 +396,17 @@ def test_targets_roundtrip_between_tokenizer_grid_and_planner_positions():
     assert torch.equal(evlp.targets_to_ids(t, cfg), ids)
 
 
+@pytest.mark.parametrize("hidden", [0, 8])
+def test_adapter_position_sees_its_g_by_g_tokens_and_one_more_ring_with_a_hidden_layer(parts, hidden):
+    cfg, _, tok, sem = parts   # the spatial path alone: the semantic encoder's own 3x3 convs see further
+    tower = evlp.VisionTower(evlp.replace(cfg, use_semantic=False, adapter_hidden=hidden), tok, sem)
+    x = torch.rand(1, 3, cfg.image_size, cfg.image_size, requires_grad=True)
+    tower(x)[0, 0].sum().backward()                   # planner position 0: the top-left corner
+    rows, cols = (x.grad.abs().sum((0, 1)) > 0).nonzero(as_tuple=True)
+    side = cfg.tok_down * (cfg.group + (hidden > 0))  # pixels per side that reach it
+    assert rows.max() + 1 == side and cols.max() + 1 == side
+
+
 def test_one_pass_k_samples_cost_exactly_one_backbone_forward(parts):
     cfg, D, tok, sem = parts
     model = evlp.EVLP(cfg, tok, sem).eval()
