@@ -160,7 +160,8 @@ def budget(r):
     return runs_table(r, "Training budget (not in the paper)",
                       "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
                       "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), the language planner (w/o Gen, table 5) at the same budget (`long_lang`) "
-                      "and long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`); "
+                      "long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`) and at half the peak LR "
+                      "(`long_half_lr`, `--lr 1e-3`, its own pretraining and long_rsft's policy); "
                       "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
                       "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
                       "and long_rsft's policy).")
@@ -192,7 +193,9 @@ def vision(r):
                      "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
                      "(`wide`: `--d_model 256`, so the adapter's output per position is 256-wide too; ~2.5x the planner's compute), "
                      "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`), "
-                     "at a quarter of it (`quarter_lr`: `--lr 5e-4`) and at half of it with the copy-prior queries (`half_lr_qxt`); "
+                     "at a quarter of it (`quarter_lr`: `--lr 5e-4`) and at half of it with the copy-prior queries (`half_lr_qxt`), "
+                     "and against a nonlinear adapter (`adapter_mlp`: `--adapter_hidden 128`, a 3 x 3 conv + GELU before the "
+                     "pooling, so a position's output is a learned function of 4 x 4 tokens); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
@@ -477,7 +480,9 @@ def report():
     parts = [targets(), world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
              section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
              section(word_errors, "word_errors.json"),
-             section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"), section(letter_probe, "letter_probe.json"),
+             section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"),
+             section(lambda r: word_errors(r, "word_errors_adapter.json"), "word_errors_adapter.json"),
+             section(letter_probe, "letter_probe.json"),
              section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
              section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
              section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
