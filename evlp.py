@@ -20,10 +20,12 @@ Run `python evlp.py --help`.
 import argparse
 import copy
 import hashlib
+import inspect
 import json
 import math
 import os
 import platform
+import re
 import sys
 import time
 from dataclasses import asdict, dataclass, fields, replace
@@ -1629,6 +1631,11 @@ def _config_from_args(args):
     return cfg
 
 
+def _field_help():
+    """Each Config field's comment in the dataclass source, shown by --help (written once, read in both places)."""
+    return dict(re.findall(r"^ +(\w+): \w+ = .+?# (.+)$", inspect.getsource(Config), re.M))
+
+
 def _device(name):
     if name == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: no CUDA device here")
@@ -1644,9 +1651,10 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
     ap.add_argument("--seeds", default="0,1,2", help=f"table commands ({', '.join(tables.TABLES)}) and fig6: training seeds")
     ap.add_argument("--systems", default=None, help="table commands: only these systems (comma-separated)")
+    docs = _field_help()
     for f in fields(Config):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
-        ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"(default {f.default})")
+        ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {f.default})".replace("%", "%%"))
     args = ap.parse_args(argv)
     if args.command == "bench":
         return bench(args.quick)

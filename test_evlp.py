@@ -600,6 +600,14 @@ def test_policy_heatmaps_and_loss(parts, mode):
     assert torch.isfinite(loss) and pick.shape == (3, 2) and ((0 <= pick) & (pick <= 1)).all()
 
 
+def test_every_config_field_is_documented_and_help_shows_it(capsys):
+    docs = evlp._field_help()
+    assert set(docs) == {f.name for f in evlp.fields(evlp.Config)} and all(docs.values())
+    with pytest.raises(SystemExit):
+        evlp.main(["--help"])
+    assert "planner peak learning rate (AdamW, 3% warmup" in capsys.readouterr().out
+
+
 def test_checkpoint_errors_are_clear(tmp_path, parts):
     cfg, D, tok, sem = parts
     path = str(tmp_path / "tok.pt")
