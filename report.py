@@ -195,7 +195,8 @@ def vision(r):
                      "also at half the peak LR (`wide_lr`: `--d_model 256 --lr 1e-3`), and the default width at that LR (`half_lr`: `--lr 1e-3`), "
                      "at a quarter of it (`quarter_lr`: `--lr 5e-4`) and at half of it with the copy-prior queries (`half_lr_qxt`), "
                      "and against a nonlinear adapter (`adapter_mlp`: `--adapter_hidden 128`, a 3 x 3 conv + GELU before the "
-                     "pooling, so a position's output is a learned function of 4 x 4 tokens); "
+                     "pooling, so a position's output is a learned function of 4 x 4 tokens) and against 3x the IDM + FDM "
+                     "pretraining (`pretrain_x3`: `--pretrain_steps 1200`; IDM must name the tile that moved); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")

@@ -50,6 +50,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "quarter_lr": dict(lr=5e-4),   # ... and at a quarter of it: does the trend go on?
         "half_lr_qxt": dict(lr=1e-3, query_from_image=True),   # the two cheap levers together
         "adapter_mlp": dict(adapter_hidden=128),   # a 3x3 conv + GELU before the pooling: can it assemble a glyph?
+        "pretrain_x3": dict(pretrain_steps=1200),   # IDM names the tile that moved: does 3x its pretraining teach letters?
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
