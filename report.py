@@ -207,6 +207,7 @@ def vision(r):
         system, seed = k.split("/seed")
         if v.get("machine") and bases.get(int(seed)):
             intel.setdefault(system, []).append((seed, v, bases[int(seed)]))
+    intel = {system: sorted(rows, key=lambda x: int(x[0])) for system, rows in intel.items()}
     if not intel:
         return out
     ms = lambda xs: f"{statistics.mean(xs):.3f}" + (f" +- {statistics.pstdev(xs):.3f}" if len(xs) > 1 else "")
