@@ -1,7 +1,9 @@
-"""python report.py [--write]: the README's results tables, generated from results/*.json.
+"""python report.py [--write]: the results tables of README.md and RESULTS.md, generated from results/*.json.
 
-Every number in README.md's generated block comes from a file in results/, which names the command that wrote it.
---write replaces the block between the README's `results:begin` / `results:end` markers; without it, print.
+Every number in a generated block comes from a file in results/, which names the command that wrote it.
+README.md holds the paper's own tables (targets, table 1, ablations, Fig. 6, App. B.1, table 6); RESULTS.md
+every study beyond them (budget, vision, word errors, probes, DAgger, tokenizer studies, soak).
+--write replaces the block between each file's `results:begin` / `results:end` markers; without it, print.
 """
 import json
 import os
@@ -196,7 +198,9 @@ def vision(r):
                      "at a quarter of it (`quarter_lr`: `--lr 5e-4`) and at half of it with the copy-prior queries (`half_lr_qxt`), "
                      "and against a nonlinear adapter (`adapter_mlp`: `--adapter_hidden 128`, a 3 x 3 conv + GELU before the "
                      "pooling, so a position's output is a learned function of 4 x 4 tokens) and against 3x the IDM + FDM "
-                     "pretraining (`pretrain_x3`: `--pretrain_steps 1200`; IDM must name the tile that moved); "
+                     "pretraining (`pretrain_x3`: `--pretrain_steps 1200`; IDM must name the tile that moved), and against the "
+                     "default's planner cost moved from SFT to pretraining (`pre800_sft1100`: 800 pretraining and 1,100 SFT steps; "
+                     "`pre1200_sft400`: 1,200 and 400, starting from pretrain_x3's pretraining); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
@@ -476,32 +480,40 @@ def targets():
 
 
 def report():
+    """(README's block, RESULTS.md's block): the paper's tables, then every study beyond them."""
     def section(fn, name):   # a section is left out until the command that writes its file has run
         r = load(name)
         return fn(r) if r is not None else []
-    parts = [targets(), world(), section(pipeline, "pipeline_default.json"), last_stage_lr(), section(table1, "table1.json"),
-             section(ablations, "ablations.json"), section(budget, "budget.json"), section(vision, "vision.json"),
-             section(word_errors, "word_errors.json"),
-             section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"),
-             section(lambda r: word_errors(r, "word_errors_adapter.json"), "word_errors_adapter.json"),
-             section(letter_probe, "letter_probe.json"),
-             section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
-             section(compressibility, "compressibility.json"), section(fig6, "fig6.json"), section(subgoal_regions, "subgoal_regions.json"),
-             section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
-             section(tokenizer_stability, "tokenizer_stability.json"),
-             section(semantic_steps, "semantic_steps.json"),
-             section(bench, "bench.json"), section(soak, "soak.json")]
-    return "\n\n".join("\n".join(p) for p in parts if p)
+    paper = [targets(), world(), section(pipeline, "pipeline_default.json"), section(table1, "table1.json"),
+             section(ablations, "ablations.json"), section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
+             section(bench, "bench.json")]
+    studies = [last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
+               section(word_errors, "word_errors.json"),
+               section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"),
+               section(lambda r: word_errors(r, "word_errors_adapter.json"), "word_errors_adapter.json"),
+               section(letter_probe, "letter_probe.json"),
+               section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+               section(subgoal_regions, "subgoal_regions.json"),
+               section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
+               section(tokenizer_stability, "tokenizer_stability.json"),
+               section(semantic_steps, "semantic_steps.json"), section(soak, "soak.json")]
+    return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))
+
+
+def write_block(path, text):
+    """Replace the generated block of `path` (between BEGIN and END) with `text`; the rest is hand-written."""
+    doc = open(path).read()
+    if BEGIN not in doc or END not in doc:
+        sys.exit(f"{path} has no {BEGIN} ... {END} block to replace")
+    head, rest = doc.split(BEGIN, 1)
+    open(path, "w").write(head + BEGIN + "\n" + text + "\n" + END + rest.split(END, 1)[1])
+    print(f"{path} results block rewritten from results/*.json")
 
 
 if __name__ == "__main__":
-    text = report()
+    paper, studies = report()
     if "--write" not in sys.argv:
-        print(text)
+        print(paper + "\n\n" + studies)
         sys.exit()
-    readme = open("README.md").read()
-    if BEGIN not in readme or END not in readme:
-        sys.exit(f"README.md has no {BEGIN} ... {END} block to replace")
-    head, rest = readme.split(BEGIN, 1)
-    open("README.md", "w").write(head + BEGIN + "\n" + text + "\n" + END + rest.split(END, 1)[1])
-    print("README.md results block rewritten from results/*.json")
+    write_block("README.md", paper)
+    write_block("RESULTS.md", studies)

@@ -51,6 +51,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "half_lr_qxt": dict(lr=1e-3, query_from_image=True),   # the two cheap levers together
         "adapter_mlp": dict(adapter_hidden=128),   # a 3x3 conv + GELU before the pooling: can it assemble a glyph?
         "pretrain_x3": dict(pretrain_steps=1200),   # IDM names the tile that moved: does 3x its pretraining teach letters?
+        "pre800_sft1100": dict(pretrain_steps=800, sft_steps=1100),   # the default's cost, moved from SFT to pretraining
+        "pre1200_sft400": dict(pretrain_steps=1200, sft_steps=400),   # ... all of 3x pretraining's cost moved
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -60,6 +62,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "long_rsft": ("planner_pretrain.pt",),   # "system/file": from that system's run of the same table and seed
     **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
     **{s: ("long_rsft/policy_multimodal.pt",) for s in ("long_qxt", "long_half_lr")},   # the policy does not depend on the planner
+    "pre1200_sft400": ("pretrain_x3/planner_pretrain.pt",),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder
