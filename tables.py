@@ -40,6 +40,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_lang": dict(sft_steps=3600, policy_steps=1800, generate=False, policy="language"),   # w/o Gen
         "long_qxt": dict(sft_steps=3600, policy_steps=1800, query_from_image=True),   # ... with the copy-prior queries
         "long_half_lr": dict(sft_steps=3600, policy_steps=1800, lr=1e-3),   # ... at half the peak LR
+        "long_pre3": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200),   # ... after 3x the pretraining
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -59,10 +60,11 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
     **{s: ("planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt") for s in ("dagger_r2", "control_r2", "dagger_r4", "control_r4")},
-    "long_rsft": ("planner_pretrain.pt",),   # "system/file": from that system's run of the same table and seed
+    "long_rsft": ("planner_pretrain.pt",),   # "[table:]system/file": from that system's run of this (or that) table, same seed
     **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
     **{s: ("long_rsft/policy_multimodal.pt",) for s in ("long_qxt", "long_half_lr")},   # the policy does not depend on the planner
     "pre1200_sft400": ("pretrain_x3/planner_pretrain.pt",),
+    "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder
@@ -140,7 +142,14 @@ def shared_stages(table, system, cfg, ref_cfg, ref_run):
     same_semantic = all(getattr(cfg, f) == getattr(ref_cfg, f) for f in SEMANTIC_FIELDS)
     files = ["demos.npz", "tokenizer.pt", *["semantic.pt"] * same_semantic, *["policy_multimodal.pt"] * same_policy,
              *SHARES.get(system, ())]
-    return [(f"{table}_s{cfg.seed}_{f.split('/')[0]}", f.split("/")[1]) if "/" in f else (ref_run, f) for f in files]
+    return [_source(table, cfg.seed, f) if "/" in f else (ref_run, f) for f in files]
+
+
+def _source(table, seed, shared):
+    """A SHARES entry "[table:]system/file" -> (run, file): that system's run at this seed, in this table or the named one."""
+    run, _, file = shared.rpartition("/")
+    other, _, system = run.rpartition(":")
+    return f"{other or table}_s{seed}_{system}", file
 
 
 def _same_config(name, cfg):

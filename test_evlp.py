@@ -778,6 +778,8 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert ("ref", "policy_multimodal.pt") not in long_sft
     long_qxt = share("budget", "long_qxt")     # copy-prior queries: its own planner stages, long_rsft's policy
     assert ("budget_s0_long_rsft", "policy_multimodal.pt") in long_qxt and not any("planner" in f for _, f in long_qxt)
+    long_pre3 = share("budget", "long_pre3")   # "vision:pretrain_x3/...": another table's run at the same seed
+    assert ("vision_s0_pretrain_x3", "planner_pretrain.pt") in long_pre3 and ("ref", "planner_pretrain.pt") not in long_pre3
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
     own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
