@@ -200,7 +200,8 @@ def vision(r):
                      "pooling, so a position's output is a learned function of 4 x 4 tokens) and against 3x the IDM + FDM "
                      "pretraining (`pretrain_x3`: `--pretrain_steps 1200`; IDM must name the tile that moved), and against the "
                      "default's planner cost moved from SFT to pretraining (`pre800_sft1100`: 800 pretraining and 1,100 SFT steps; "
-                     "`pre1200_sft400`: 1,200 and 400, starting from pretrain_x3's pretraining); "
+                     "`pre1200_sft400`: 1,200 and 400, starting from pretrain_x3's pretraining), and against one planner position per "
+                     "tokenizer token (`group1`: `--group 1`, 256 positions, the adapter a 1 x 1 conv with no pooling); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
