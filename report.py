@@ -163,7 +163,9 @@ def budget(r):
                       "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
                       "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), the language planner (w/o Gen, table 5) at the same budget (`long_lang`) "
                       "long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`) and at half the peak LR "
-                      "(`long_half_lr`, `--lr 1e-3`, Intel, on that machine's default run: its own pretraining and policy); "
+                      "(`long_half_lr`, `--lr 1e-3`, Intel, on that machine's default run: its own pretraining and policy) and after 3x "
+                      "the pretraining (`long_pre3`, `--pretrain_steps 1200`, Intel: vision's pretrain_x3 pretraining and "
+                      "long_half_lr's policy, both trained identically); "
                       "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
                       "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
                       "and long_rsft's policy).")
