@@ -494,6 +494,7 @@ def report():
                section(word_errors, "word_errors.json"),
                section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"),
                section(lambda r: word_errors(r, "word_errors_adapter.json"), "word_errors_adapter.json"),
+               section(lambda r: word_errors(r, "word_errors_group1.json"), "word_errors_group1.json"),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
                section(subgoal_regions, "subgoal_regions.json"),
