@@ -54,7 +54,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "pretrain_x3": dict(pretrain_steps=1200),   # IDM names the tile that moved: does 3x its pretraining teach letters?
         "pre800_sft1100": dict(pretrain_steps=800, sft_steps=1100),   # the default's cost, moved from SFT to pretraining
         "pre1200_sft400": dict(pretrain_steps=1200, sft_steps=400),   # ... all of 3x pretraining's cost moved
-        "group1": dict(group=1),   # one planner position per tokenizer token (256, no pooling): ~4x the planner's compute
+        "group1": dict(group=1),   # one planner position per tokenizer token (256, no pooling): 4-5x the planner's compute per step
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
