@@ -67,6 +67,7 @@ class Config:
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
     sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
+    sem_hard_negatives: bool = False  # not in the paper: each caption also as a negative with one letter / colour word swapped
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     adapter_kernel: int = 0         # conv-pooling adapter kernel in tokens: 0 = g; > g also sees the neighbours
@@ -338,10 +339,36 @@ class SemanticEncoder(nn.Module):
 
 
 def siglip_loss(img_emb, txt_emb, t, b):
-    """SigLIP: -mean log sigmoid(z_ij * (t <x_i, y_j> + b)), z_ij = +1 on matching pairs, -1 otherwise."""
-    logits = img_emb @ txt_emb.T * t.exp() + b
-    labels = 2 * torch.eye(len(logits), device=logits.device) - 1
+    """SigLIP: -mean log sigmoid(z_ij * (t <x_i, y_j> + b)), z_ij = +1 on matching pairs, -1 otherwise.
+    txt_emb (M >= B rows): text j < B belongs to image j; rows past B are extra negatives for every image."""
+    logits = img_emb @ txt_emb.T * t.exp() + b                                   # (B, M)
+    labels = 2 * torch.eye(*logits.shape, device=logits.device) - 1
     return -F.logsigmoid(labels * logits).sum() / len(logits)
+
+
+_LETTER_IDS = torch.tensor([VOCAB.stoi[c] for c in envs.LETTERS])
+_COLOR_IDS = torch.tensor([VOCAB.stoi[c] for c in envs.COLORS])
+
+
+def swap_one_word(ids, generator=None):
+    """Hard negative captions (NegCLIP-style, Yuksekgonul et al. 2023): (B, L) caption ids -> the same captions
+    with one letter word replaced by another letter (captions without tiles: one colour word by another colour),
+    so that rejecting them takes reading the glyph (colour) at that place, not the scene's layout."""
+    is_letter, is_color = torch.isin(ids, _LETTER_IDS), torch.isin(ids, _COLOR_IDS)
+    pool = torch.where(is_letter.any(1, keepdim=True), is_letter, is_color)
+    if not pool.any(1).all():
+        raise ValueError("swap_one_word: a caption names no letter and no colour")
+    pos = torch.multinomial(pool.float(), 1, generator=generator)                # (B, 1)
+    old = ids.gather(1, pos)
+    words = torch.where(torch.isin(old, _LETTER_IDS), 0, 1)                       # which word list it is from
+    lists = [_LETTER_IDS.to(ids.device), _COLOR_IDS.to(ids.device)]
+    new = old.clone()
+    for k, lst in enumerate(lists):
+        rows = words[:, 0] == k
+        idx = (lst[None] == old[rows]).float().argmax(1)                          # index of the old word in its list
+        shift = torch.randint(1, len(lst), (int(rows.sum()),), generator=generator)
+        new[rows, 0] = lst[(idx + shift) % len(lst)]                               # any other word of the list
+    return ids.scatter(1, pos, new)
 
 
 class VisionTower(nn.Module):
@@ -1044,10 +1071,14 @@ def train_semantic(cfg, D, probe=None):
     sem = SemanticEncoder(cfg).to(cfg.device)
     draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
 
+    swaps = torch.Generator().manual_seed(cfg.seed + 7)
+
     def step(s):
         i = draw()
-        return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(D["caption"][i].to(cfg.device)),
-                           sem.t, sem.b)
+        caps = D["caption"][i].to(cfg.device)
+        if cfg.sem_hard_negatives:
+            caps = torch.cat([caps, swap_one_word(caps.cpu(), swaps).to(cfg.device)])
+        return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(caps), sem.t, sem.b)
     _, curve = _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg, probe=probe and (lambda: probe(sem)))
     return sem, ({"heldout_curve": curve} if probe else {})
 
@@ -1055,7 +1086,8 @@ def train_semantic(cfg, D, probe=None):
 @torch.no_grad()
 def semantic_metrics(sem, V, cfg, n=64, trials=20):
     """Held-out frame -> caption retrieval: top-1 among n candidates drawn at random (captions of other tasks
-    are easy negatives) and among n drawn from the frame's own task (they differ in which objects are where)."""
+    are easy negatives) and among n drawn from the frame's own task (they differ in which objects are where);
+    and how often the frame's own caption beats it with one letter (colour) word swapped (swap_one_word)."""
     rng = np.random.default_rng(0)
     caps, tasks = V["caption"], np.asarray(V["task"])
 
@@ -1069,8 +1101,15 @@ def semantic_metrics(sem, V, cfg, n=64, trials=20):
         return hits / total
     mixed = [rng.choice(len(caps), size=min(n, len(caps)), replace=False) for _ in range(trials)]
     own = [rng.choice(np.flatnonzero(tasks == t), size=min(n, int((tasks == t).sum())), replace=False) for t in np.unique(tasks)]
+    # does the encoder read what a caption says at a place? its caption against it with one word swapped
+    swapped = swap_one_word(caps, torch.Generator().manual_seed(0))
+    img = torch.cat([sem.embed_image(V["x_t"][i:i + 256].to(cfg.device)) for i in range(0, len(caps), 256)])
+    sim = lambda c: torch.cat([(img[i:i + 256] * sem.embed_text(c[i:i + 256].to(cfg.device))).sum(-1)
+                               for i in range(0, len(c), 256)]).cpu()
+    wins, letter = sim(caps) > sim(swapped), torch.isin(caps, _LETTER_IDS).any(1)
     return {"heldout_tasks": len(own), "retrieval_top1": top1(mixed), "candidates": min(n, len(caps)),
-            "retrieval_top1_same_task": top1(own)}
+            "retrieval_top1_same_task": top1(own), "swap_letter_rejected": float(wins[letter].float().mean()),
+            "swap_colour_rejected": float(wins[~letter].float().mean())}
 
 
 def add_image_targets(D, tok, cfg):

@@ -55,6 +55,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "pre800_sft1100": dict(pretrain_steps=800, sft_steps=1100),   # the default's cost, moved from SFT to pretraining
         "pre1200_sft400": dict(pretrain_steps=1200, sft_steps=400),   # ... all of 3x pretraining's cost moved
         "group1": dict(group=1),   # one planner position per tokenizer token (256, no pooling): 4-5x the planner's compute per step
+        "sem_hardneg": dict(sem_hard_negatives=True),   # a semantic encoder trained to reject captions with one letter swapped
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -68,7 +69,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
-SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps")                                 # ... and the semantic encoder
+SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_hard_negatives")   # ... and the semantic encoder
 UP_TO_SFT = ("demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt")   # a last-stage variant's start
 
 

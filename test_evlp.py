@@ -589,6 +589,28 @@ def test_siglip_loss_prefers_matching_pairs():
     assert evlp.siglip_loss(e, e, t, b) < evlp.siglip_loss(e, e.roll(1, 0), t, b)
 
 
+def test_siglip_loss_with_extra_negatives_matches_a_naive_loop():
+    img, txt = (torch.nn.functional.normalize(torch.randn(n, 16), dim=-1) for n in (4, 7))   # texts 4..6: negatives only
+    t, b = torch.tensor(np.log(10.0), dtype=torch.float32), torch.tensor(-10.0)
+    naive = -sum(torch.nn.functional.logsigmoid((1.0 if i == j else -1.0) * (img[i] @ txt[j] * t.exp() + b))
+                 for i in range(4) for j in range(7)) / 4
+    assert torch.allclose(evlp.siglip_loss(img, txt, t, b), naive)
+
+
+def test_swap_one_word_changes_one_letter_or_colour_word_into_another():
+    tile, block = "pink letter G at the top side and gray letter H at the center", "big red block at the center"
+    ids = evlp._encode_texts([tile, block] * 20, evlp.L_CAPTION)
+    out = evlp.swap_one_word(ids, torch.Generator().manual_seed(0))
+    letters, colours = set(envs.LETTERS), set(envs.COLORS)
+    for a, b in zip(ids.tolist(), out.tolist()):
+        diff = [(evlp.VOCAB.itos[x], evlp.VOCAB.itos[y]) for x, y in zip(a, b) if x != y]
+        assert len(diff) == 1 and diff[0][0] != diff[0][1]
+        kind = letters if diff[0][0] in letters else colours
+        assert diff[0][1] in kind and (kind is letters) == ("letter" in evlp.VOCAB.decode(a))
+    with pytest.raises(ValueError, match="no letter and no colour"):
+        evlp.swap_one_word(evlp._encode_texts(["a block"], evlp.L_CAPTION))
+
+
 @pytest.mark.parametrize("mode", ["language", "image", "multimodal", "instruction"])
 def test_policy_heatmaps_and_loss(parts, mode):
     cfg, D, tok, sem = parts
@@ -783,6 +805,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
     own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
+    hardneg = share("vision", "sem_hardneg")    # another semantic encoder: it trains its own, and every planner stage
+    assert ("ref", "semantic.pt") not in hardneg and ("ref", "policy_multimodal.pt") in hardneg
+    assert not any("planner" in f for _, f in hardneg)
     wide = share("vision", "wide")              # another width: the encoders and the policy, no planner stage
     assert ("ref", "tokenizer.pt") in wide and ("ref", "policy_multimodal.pt") in wide and not any("planner" in f for _, f in wide)
 
