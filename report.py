@@ -203,7 +203,10 @@ def vision(r):
                      "pretraining (`pretrain_x3`: `--pretrain_steps 1200`; IDM must name the tile that moved), and against the "
                      "default's planner cost moved from SFT to pretraining (`pre800_sft1100`: 800 pretraining and 1,100 SFT steps; "
                      "`pre1200_sft400`: 1,200 and 400, starting from pretrain_x3's pretraining), and against one planner position per "
-                     "tokenizer token (`group1`: `--group 1`, 256 positions, the adapter a 1 x 1 conv with no pooling); "
+                     "tokenizer token (`group1`: `--group 1`, 256 positions, the adapter a 1 x 1 conv with no pooling), "
+                     "and against a semantic encoder trained with hard negatives (`sem_hardneg`: `--sem_hard_negatives true`, "
+                     "each caption also a negative with one letter word swapped, see the semantic-swap table; its own semantic "
+                     "encoder, the default's policy; `sem_hardneg_x2`: the same for 1,600 semantic steps); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
@@ -348,6 +351,21 @@ def semantic_steps(r):
     for k, v in r["runs"].items():
         out.append(row(k, f(v["retrieval_top1"]), f(v["retrieval_top1_same_task"]),
                        " ".join(f"{s}: {m['retrieval_top1']:.2f}" for s, m in v["curve"]), f(v["seconds"], 0)))
+    return out
+
+
+def semantic_swap(r):
+    out = [f"### Does the semantic encoder read letters? `{r['command']}` (`results/semantic_swap.json`)",
+           "Each run's frozen semantic encoder on held-out frames: caption top-1 among 64 random captions and among 64 of the "
+           "frame's own task; how often the frame's caption scores above the same caption with one letter word swapped "
+           "(captions without tiles: one colour word; chance 0.5); a linear probe of its features for a tile's letter "
+           "(26-way) and colour (experiments/letter_probe.py's probe).", "",
+           header("run", "hard negatives", "top-1", "own-task top-1", "letter swap rejected", "colour swap rejected",
+                  "probe letter", "probe colour")]
+    for run, v in r["runs"].items():
+        out.append(row(f"{run} ({cpu(v['machine'])})", v["sem_hard_negatives"], f(v["retrieval_top1"]),
+                       f(v["retrieval_top1_same_task"]), f(v["swap_letter_rejected"]), f(v["swap_colour_rejected"]),
+                       f(v["probe_letter"]), f(v["probe_colour"])))
     return out
 
 
@@ -500,7 +518,8 @@ def report():
                section(subgoal_regions, "subgoal_regions.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"),
-               section(semantic_steps, "semantic_steps.json"), section(soak, "soak.json")]
+               section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
+               section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))
 
 
