@@ -358,17 +358,14 @@ def swap_one_word(ids, generator=None):
     pool = torch.where(is_letter.any(1, keepdim=True), is_letter, is_color)
     if not pool.any(1).all():
         raise ValueError("swap_one_word: a caption names no letter and no colour")
-    pos = torch.multinomial(pool.float(), 1, generator=generator)                # (B, 1)
-    old = ids.gather(1, pos)
-    words = torch.where(torch.isin(old, _LETTER_IDS), 0, 1)                       # which word list it is from
-    lists = [_LETTER_IDS.to(ids.device), _COLOR_IDS.to(ids.device)]
-    new = old.clone()
-    for k, lst in enumerate(lists):
-        rows = words[:, 0] == k
-        idx = (lst[None] == old[rows]).float().argmax(1)                          # index of the old word in its list
-        shift = torch.randint(1, len(lst), (int(rows.sum()),), generator=generator)
-        new[rows, 0] = lst[(idx + shift) % len(lst)]                               # any other word of the list
-    return ids.scatter(1, pos, new)
+    pos = torch.multinomial(pool.float(), 1, generator=generator)[:, 0]          # (B,) the word to swap
+    old, out = ids[torch.arange(len(ids)), pos], ids.clone()
+    for words in (_LETTER_IDS, _COLOR_IDS):
+        rows = torch.isin(old, words).nonzero()[:, 0]
+        idx = (words[None] == old[rows, None]).float().argmax(1)                  # the old word's place in its list
+        shift = torch.randint(1, len(words), (len(rows),), generator=generator)   # any other word of the list
+        out[rows, pos[rows]] = words[(idx + shift) % len(words)]
+    return out
 
 
 class VisionTower(nn.Module):
@@ -1070,8 +1067,7 @@ def train_semantic(cfg, D, probe=None):
     """The SigLIP stand-in on (frame, caption) pairs; `probe(sem)` is logged 9 times as "heldout_curve"."""
     sem = SemanticEncoder(cfg).to(cfg.device)
     draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
-
-    swaps = torch.Generator().manual_seed(cfg.seed + 7)
+    swaps = torch.Generator().manual_seed(cfg.seed + 7)   # the hard negatives' own stream: the batches stay the same
 
     def step(s):
         i = draw()
@@ -1107,9 +1103,9 @@ def semantic_metrics(sem, V, cfg, n=64, trials=20):
     sim = lambda c: torch.cat([(img[i:i + 256] * sem.embed_text(c[i:i + 256].to(cfg.device))).sum(-1)
                                for i in range(0, len(c), 256)]).cpu()
     wins, letter = sim(caps) > sim(swapped), torch.isin(caps, _LETTER_IDS).any(1)
+    rate = lambda rows: float(wins[rows].float().mean()) if rows.any() else None
     return {"heldout_tasks": len(own), "retrieval_top1": top1(mixed), "candidates": min(n, len(caps)),
-            "retrieval_top1_same_task": top1(own), "swap_letter_rejected": float(wins[letter].float().mean()),
-            "swap_colour_rejected": float(wins[~letter].float().mean())}
+            "retrieval_top1_same_task": top1(own), "swap_letter_rejected": rate(letter), "swap_colour_rejected": rate(~letter)}
 
 
 def add_image_targets(D, tok, cfg):
