@@ -359,7 +359,8 @@ def semantic_swap(r):
            "Each run's frozen semantic encoder on held-out frames: caption top-1 among 64 random captions and among 64 of the "
            "frame's own task; how often the frame's caption scores above the same caption with one letter word swapped "
            "(captions without tiles: one colour word; chance 0.5); a linear probe of its features for a tile's letter "
-           "(26-way) and colour (experiments/letter_probe.py's probe).", "",
+           "(26-way) and colour (experiments/letter_probe.py's probe). `vision_s1_pretrain_x3` and `ablations_s2_A_full` "
+           "hold the default's semantic encoders at seeds 1 and 2.", "",
            header("run", "hard negatives", "top-1", "own-task top-1", "letter swap rejected", "colour swap rejected",
                   "probe letter", "probe colour")]
     for run, v in r["runs"].items():

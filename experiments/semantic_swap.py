@@ -1,4 +1,4 @@
-"""python experiments/semantic_swap.py [--runs default,vision_s0_sem_hardneg]: does the frozen semantic encoder
+"""python experiments/semantic_swap.py [--runs default,...]: does the frozen semantic encoder
 read what a caption says at a place? Writes results/semantic_swap.json.
 
 For each run's semantic encoder (loaded, not trained): held-out retrieval (evlp.semantic_metrics: top-1 among 64
@@ -23,7 +23,8 @@ import letter_probe  # noqa: E402
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", default="default,vision_s0_sem_hardneg")
+    ap.add_argument("--runs", default="default,vision_s1_pretrain_x3,ablations_s2_A_full,vision_s0_sem_hardneg,"
+                    "vision_s1_sem_hardneg,vision_s2_sem_hardneg,vision_s0_sem_hardneg_x2")   # the defaults at seeds 0-2, then sem_hardneg
     ap.add_argument("--episodes", type=int, default=240, help="probe frames per letter task for each of fit and score")
     ap.add_argument("--out", default="results/semantic_swap.json")
     args = ap.parse_args()
