@@ -67,7 +67,7 @@ class Config:
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
     sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
-    sem_hard_negatives: bool = False  # not in the paper: each caption also as a negative with one letter / colour word swapped
+    sem_hard_negatives: bool = False  # not in the paper: captions with one letter / colour word swapped as extra negatives
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     adapter_kernel: int = 0         # conv-pooling adapter kernel in tokens: 0 = g; > g also sees the neighbours
@@ -1105,7 +1105,8 @@ def semantic_metrics(sem, V, cfg, n=64, trials=20):
     wins, letter = sim(caps) > sim(swapped), torch.isin(caps, _LETTER_IDS).any(1)
     rate = lambda rows: float(wins[rows].float().mean()) if rows.any() else None
     return {"heldout_tasks": len(own), "retrieval_top1": top1(mixed), "candidates": min(n, len(caps)),
-            "retrieval_top1_same_task": top1(own), "swap_letter_rejected": rate(letter), "swap_colour_rejected": rate(~letter)}
+            "retrieval_top1_same_task": top1(own),
+            "swap_letter_rejected": rate(letter), "swap_colour_rejected": rate(~letter)}
 
 
 def add_image_targets(D, tok, cfg):

@@ -206,7 +206,8 @@ def vision(r):
                      "tokenizer token (`group1`: `--group 1`, 256 positions, the adapter a 1 x 1 conv with no pooling), "
                      "and against a semantic encoder trained with hard negatives (`sem_hardneg`: `--sem_hard_negatives true`, "
                      "each caption also a negative with one letter word swapped, see the semantic-swap table; its own semantic "
-                     "encoder, the default's policy; `sem_hardneg_x2`: the same for 1,600 semantic steps); "
+                     "encoder, the default's policy; `sem_hardneg_x2`: the same for 1,600 semantic steps; `sem_x2`: 1,600 steps without "
+                     "the hard negatives); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
