@@ -1071,10 +1071,10 @@ def train_semantic(cfg, D, probe=None):
 
     def step(s):
         i = draw()
-        caps = D["caption"][i].to(cfg.device)
+        caps = D["caption"][i]
         if cfg.sem_hard_negatives:
-            caps = torch.cat([caps, swap_one_word(caps.cpu(), swaps).to(cfg.device)])
-        return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(caps), sem.t, sem.b)
+            caps = torch.cat([caps, swap_one_word(caps, swaps)])
+        return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(caps.to(cfg.device)), sem.t, sem.b)
     _, curve = _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg, probe=probe and (lambda: probe(sem)))
     return sem, ({"heldout_curve": curve} if probe else {})
 

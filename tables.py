@@ -56,7 +56,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "pre1200_sft400": dict(pretrain_steps=1200, sft_steps=400),   # ... all of 3x pretraining's cost moved
         "group1": dict(group=1),   # one planner position per tokenizer token (256, no pooling): 4-5x the planner's compute per step
         "sem_hardneg": dict(sem_hard_negatives=True),   # a semantic encoder trained to reject captions with one letter swapped
-        "sem_hardneg_x2": dict(sem_hard_negatives=True, sem_steps=1600),   # ... for twice the steps (800 leave it near chance at 2 seeds of 3)
+        "sem_hardneg_x2": dict(sem_hard_negatives=True, sem_steps=1600),   # ... for twice the steps (at 800 only one seed of three learns the swaps)
         "sem_x2": dict(sem_steps=1600),   # the control: twice the semantic steps without the hard negatives
     },
 }
