@@ -41,6 +41,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_qxt": dict(sft_steps=3600, policy_steps=1800, query_from_image=True),   # ... with the copy-prior queries
         "long_half_lr": dict(sft_steps=3600, policy_steps=1800, lr=1e-3),   # ... at half the peak LR
         "long_pre3": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200),   # ... after 3x the pretraining
+        "long_pre3_hn": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200,   # ... on vision's sem_hardneg_x2 encoder
+                             sem_hard_negatives=True, sem_steps=1600),
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -69,6 +71,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     **{s: ("long_rsft/policy_multimodal.pt",) for s in ("long_qxt", "long_half_lr")},   # the policy does not depend on the planner
     "pre1200_sft400": ("pretrain_x3/planner_pretrain.pt",),
     "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
+    "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_hard_negatives")   # ... and the semantic encoder

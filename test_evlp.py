@@ -802,6 +802,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert ("budget_s0_long_rsft", "policy_multimodal.pt") in long_qxt and not any("planner" in f for _, f in long_qxt)
     long_pre3 = share("budget", "long_pre3")   # "vision:pretrain_x3/...": another table's run at the same seed
     assert ("vision_s0_pretrain_x3", "planner_pretrain.pt") in long_pre3 and ("ref", "planner_pretrain.pt") not in long_pre3
+    pre3_hn = share("budget", "long_pre3_hn")  # another encoder: vision's hard-negative one, and its own pretraining on it
+    assert ("vision_s0_sem_hardneg_x2", "semantic.pt") in pre3_hn and ("ref", "semantic.pt") not in pre3_hn
+    assert ("budget_s0_long_pre3", "policy_multimodal.pt") in pre3_hn and not any("planner" in f for _, f in pre3_hn)
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
     own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
