@@ -165,7 +165,9 @@ def budget(r):
                       "long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`) and at half the peak LR "
                       "(`long_half_lr`, `--lr 1e-3`, Intel, on that machine's default run: its own pretraining and policy) and after 3x "
                       "the pretraining (`long_pre3`, `--pretrain_steps 1200`, Intel: vision's pretrain_x3 pretraining and "
-                      "long_half_lr's policy, both trained identically); "
+                      "long_half_lr's policy, both trained identically), and long_pre3 on the vision table's sem_hardneg_x2 "
+                      "semantic encoder (`long_pre3_hn`: `--sem_hard_negatives true --sem_steps 1600`, that encoder and "
+                      "long_pre3's policy, its own pretraining, SFT and RSFT on the new encoder); "
                       "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
                       "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
                       "and long_rsft's policy).")
