@@ -25,7 +25,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default="default,vision_s1_pretrain_x3,ablations_s2_A_full,vision_s0_sem_hardneg,"
                     "vision_s1_sem_hardneg,vision_s2_sem_hardneg,vision_s0_sem_hardneg_x2,"
-                    "vision_s2_sem_hardneg_x2,vision_s0_sem_x2")
+                    "vision_s1_sem_hardneg_x2,vision_s2_sem_hardneg_x2,vision_s0_sem_x2")
     ap.add_argument("--episodes", type=int, default=240, help="probe frames per letter task for each of fit and score")
     ap.add_argument("--out", default="results/semantic_swap.json")
     args = ap.parse_args()
