@@ -274,24 +274,11 @@ class Attention(nn.Module):
         B, T, C = x.shape
         q, k, v = self.qkv(x).view(B, T, 3, self.n_head, C // self.n_head).permute(2, 0, 3, 1, 4)  # (B, h, T, c)
         if cache is not None:                     # KV cache: keys/values of earlier chunks
-            k, v = kv_append(cache, k, v)
+            if "k" in cache:
+                k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
+            cache["k"], cache["v"] = k, v
         y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
         return self.proj(y.transpose(1, 2).reshape(B, T, C))
-
-
-def kv_append(cache, k, v):
-    """Append a chunk's keys and values (B, h, T, c) to one layer's cache and return all so far (B, h, n + T, c).
-    They live in a buffer with spare room (doubled when full), so a decoding step writes its own keys only
-    instead of copying the whole prefix as torch.cat would."""
-    n, T = cache.get("n", 0), k.shape[2]
-    if "k" not in cache or cache["k"].shape[2] < n + T:
-        for key, new in (("k", k), ("v", v)):
-            buf = new.new_empty(*new.shape[:2], 2 * (n + T), new.shape[3])
-            if n:
-                buf[:, :, :n] = cache[key][:, :, :n]
-            cache[key] = buf
-    cache["k"][:, :, n:n + T], cache["v"][:, :, n:n + T], cache["n"] = k, v, n + T
-    return cache["k"][:, :, :n + T], cache["v"][:, :, :n + T]
 
 
 class Block(nn.Module):
@@ -574,7 +561,7 @@ class EVLP(nn.Module):
         """EVLP-AR (Janus-style): N sequential steps, each one position's sub-ids, reusing a KV cache."""
         if x0.shape[1]:
             self.run(x0, k0, v0, cache)
-        for layer in cache["layers"]:           # K samples share the prefix: repeat the cache (B*K, h, cap, c)
+        for layer in cache["layers"]:           # K samples share the prefix: repeat the cache K times
             layer["k"], layer["v"] = layer["k"].repeat_interleave(k, 0), layer["v"].repeat_interleave(k, 0)
         cache["valid"] = cache["valid"].repeat_interleave(k, 0)
         tok = (self.img_bos + self.grid_pos[0]).expand(B * k, 1, -1)

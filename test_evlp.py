@@ -466,17 +466,6 @@ def test_ar_kv_cache_matches_teacher_forced_forward(parts):
     assert torch.equal(logits.argmax(-1), ids[:, 0]), "cached greedy decoding disagrees with a full forward"
 
 
-def test_kv_cache_buffer_holds_what_concatenation_would_across_growth():
-    torch.manual_seed(0)
-    chunks = [torch.randn(2, 3, t, 4) for t in (5, 1, 1, 9, 1)]   # the 4th chunk outgrows the first buffer
-    cache, seen = {}, []
-    for c in chunks:
-        k, v = evlp.kv_append(cache, c, -c)
-        seen.append(c)
-        assert torch.equal(k, torch.cat(seen, 2)) and torch.equal(v, -torch.cat(seen, 2))
-    assert cache["n"] == 17 and cache["k"].shape[2] >= 17
-
-
 def test_text_is_causal_and_losses_touch_only_their_tokens(parts):
     cfg, D, tok, sem = parts
     torch.manual_seed(2)
