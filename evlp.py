@@ -98,6 +98,7 @@ class Config:
     plan_text: bool = True          # False = visual planner only (subgoal images, no text)
     ar: bool = False                # True = EVLP-AR: autoregressive image tokens with a KV cache
     query_from_image: bool = False  # not in the paper: each query starts from x_t's token at its position (a copy prior)
+    caption_weight: float = 0.0     # not in the paper: > 0 adds caption_loss (read the scene) to pretraining and SFT
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
     policy_steps: int = 600         # policy training steps
@@ -604,6 +605,16 @@ def fdm_loss(model, b):
     _, img = model([b["x_t"]], _task(len(b["x_t"]), "<fdm>", b["x_t"].device), act_in=b["act_in"],
                    image_targets=b["tgt_next"])
     return _image_loss(img, b["tgt_next"])
+
+
+def caption_loss(model, b):
+    """Not in the paper: the scene's caption (envs describe(): every object's colour, letter / size and place)
+    from x_t alone, a stand-in for the image-text pretraining the paper's VLM brings. Its task marker is the
+    <unk> slot, which no caption or instruction word maps to, so the vocabulary stays the default's."""
+    cap = b["caption"][:, :int((b["caption"] != VOCAB.pad).sum(1).max())]   # (B, L) trimmed to the longest
+    cap_in = torch.cat([torch.full_like(cap[:, :1], VOCAB.bos), cap[:, :-1]], 1)
+    act, _ = model([b["x_t"]], torch.full_like(cap[:, :1], VOCAB.unk), act_in=cap_in, want_image=False)
+    return _lm_loss(act, cap)
 
 
 def sft_loss(model, b):
@@ -1132,9 +1143,9 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
                 loss = loss + idm_loss(model, b)
             if cfg.fdm and cfg.generate:
                 loss = loss + fdm_loss(model, b)
-            return loss
+            return loss + (cfg.caption_weight * caption_loss(model, b) if cfg.caption_weight else 0.0)
         if stage in ("sft", "sft_more", "dagger"):
-            return sft_loss(model, b)[0]
+            return sft_loss(model, b)[0] + (cfg.caption_weight * caption_loss(model, b) if cfg.caption_weight else 0.0)
         loss, r = rsft_loss(model, b, reward_fn, cfg)
         rewards.append(float(r.mean()))
         return loss

@@ -209,7 +209,8 @@ def vision(r):
                      "and against a semantic encoder trained with hard negatives (`sem_hardneg`: `--sem_hard_negatives true`, "
                      "each caption also a negative with one letter word swapped, see the semantic-swap table; its own semantic "
                      "encoder, the default's policy; `sem_hardneg_x2`: the same for 1,600 semantic steps; `sem_x2`: 1,600 steps without "
-                     "the hard negatives); "
+                     "the hard negatives), and against a planner that also captions x_t in pretraining and SFT (`caption`: "
+                     "`--caption_weight 1`, envs describe()'s caption naming every tile's colour, letter and place; not in the paper); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
@@ -236,8 +237,9 @@ def vision(r):
 
 def word_errors(r, name="word_errors.json"):
     parts = ("exact", "on_table", "object", "colour", "identity", "target")
+    states = "training" if any("train_transitions" in v for v in r["runs"].values()) else "held-out"
     out = [f"### Which words are wrong: `{r['command']}` (`results/{name}`)",
-           "Greedy plans on held-out demo states (all 20 tasks) split into their parts: the whole action, an object that is on "
+           f"Greedy plans on {states} demo states (all 20 tasks) split into their parts: the whole action, an object that is on "
            "the table at all, the right object, its colour, its letter / size, the right target.", "",
            header("run", "family", *parts)]
     for run, v in r["runs"].items():
@@ -517,6 +519,9 @@ def report():
                section(lambda r: word_errors(r, "word_errors_wide.json"), "word_errors_wide.json"),
                section(lambda r: word_errors(r, "word_errors_adapter.json"), "word_errors_adapter.json"),
                section(lambda r: word_errors(r, "word_errors_group1.json"), "word_errors_group1.json"),
+               section(lambda r: word_errors(r, "word_errors_caption.json"), "word_errors_caption.json"),
+               section(lambda r: word_errors(r, "word_errors_budget.json"), "word_errors_budget.json"),
+               section(lambda r: word_errors(r, "word_errors_train.json"), "word_errors_train.json"),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
                section(subgoal_regions, "subgoal_regions.json"),

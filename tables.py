@@ -43,6 +43,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_pre3": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200),   # ... after 3x the pretraining
         "long_pre3_hn": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200,   # ... on vision's sem_hardneg_x2 encoder
                              sem_hard_negatives=True, sem_steps=1600),
+        "batch12": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200),   # the default's samples
+        # in half-size batches: twice the updates for ~1.1x the compute (the default planner does not fit its training rows)
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -60,6 +62,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "sem_hardneg": dict(sem_hard_negatives=True),   # a semantic encoder trained to reject captions with one letter swapped
         "sem_hardneg_x2": dict(sem_hard_negatives=True, sem_steps=1600),   # ... for twice the steps (at 800 only one seed of three learns the swaps)
         "sem_x2": dict(sem_steps=1600),   # the control: twice the semantic steps without the hard negatives
+        "caption": dict(caption_weight=1.0),   # pretraining and SFT also caption x_t: dense supervision to read every tile
     },
 }
 SHARES = {  # system -> stages it takes from the reference because they are trained identically

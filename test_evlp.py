@@ -485,6 +485,24 @@ def test_text_is_causal_and_losses_touch_only_their_tokens(parts):
     assert model.queries.grad is None or model.queries.grad.abs().sum() == 0
 
 
+def test_caption_loss_reads_x_t_alone_and_trimming_its_padding_changes_nothing(parts):
+    cfg, D, tok, sem = parts
+    torch.manual_seed(3)
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(3))
+    assert (b["caption"] != evlp.VOCAB.unk).all()          # the task marker is a slot no caption word uses
+    cap = b["caption"]                                      # untrimmed: (B, L_CAPTION)
+    cap_in = torch.cat([torch.full_like(cap[:, :1], evlp.VOCAB.bos), cap[:, :-1]], 1)
+    act, _ = model([b["x_t"]], torch.full_like(cap[:, :1], evlp.VOCAB.unk), act_in=cap_in, want_image=False)
+    naive = torch.nn.functional.cross_entropy(act.flatten(0, 1), cap.flatten(), ignore_index=evlp.VOCAB.pad)
+    loss = evlp.caption_loss(model, b)
+    assert torch.allclose(loss, naive, atol=1e-5)
+    model.zero_grad()
+    loss.backward()
+    assert model.vision.adapter.weight.grad.abs().sum() > 0 and model.lm_head.weight.grad.abs().sum() > 0
+    assert model.img_head.weight.grad is None or model.img_head.weight.grad.abs().sum() == 0
+
+
 def test_padding_words_do_not_change_the_loss(parts):
     cfg, D, tok, sem = parts
     model = evlp.EVLP(cfg, tok, sem).eval()

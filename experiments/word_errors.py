@@ -1,5 +1,6 @@
-"""python experiments/word_errors.py [--runs default,budget_s0_long_no_last]: which words of the planner's
-held-out plans are wrong, per family. Writes results/word_errors.json.
+"""python experiments/word_errors.py [--runs default,budget_s0_long_no_last] [--split train]: which words of the
+planner's held-out plans are wrong, per family. Writes results/word_errors.json. `--split train` scores the
+training demos' states instead: whether the planner fits what it was trained on.
 
 On held-out demo states (the oracle's next step is the truth), each greedy plan is split into its parts:
 does it parse, does it name an object that is on the table (the state's caption lists every object), the
@@ -30,11 +31,11 @@ def parts(text):
     return {"colour": words[1], "identity": words[0], "object": m["obj"], "target": m["tgt"]}   # <size> <colour> block
 
 
-def word_errors(run, n=1024):
+def word_errors(run, n=1024, split="heldout"):
     cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
     _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
-    _, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
-    raw = evlp.heldout_batch(V, n)                     # the texts of the held-out rows the planner sees below
+    T, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
+    raw = evlp.heldout_batch(T if split == "train" else V, n)   # the rows' texts; the planner sees them below
     b = evlp.to_tensors(raw)
     act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
     rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target")}
@@ -46,18 +47,19 @@ def word_errors(run, n=1024):
         rows["on_table"].append(p is not None and p["object"] in caption)
         for k in ("object", "colour", "identity", "target"):
             rows[k].append(p is not None and p[k] == t[k])
-    return {"heldout_transitions": len(raw["task"]),
+    return {f"{split}_transitions": len(raw["task"]),
             **{k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}}
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", default="default,budget_s0_long_no_last")
+    ap.add_argument("--split", default="heldout", choices=["heldout", "train"], help="score held-out or training states")
     ap.add_argument("--out", default="results/word_errors.json")
     args = ap.parse_args()
     res = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "runs": {}}
     for run in args.runs.split(","):
-        res["runs"][run] = r = word_errors(run)
+        res["runs"][run] = r = word_errors(run, split=args.split)
         print(run)
         print(f"{'':10s}" + "".join(f"{f:>9s}" for f in ("all", *envs.FAMILIES)))
         for k, v in r.items():
