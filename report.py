@@ -167,10 +167,12 @@ def budget(r):
                       "the pretraining (`long_pre3`, `--pretrain_steps 1200`, Intel: vision's pretrain_x3 pretraining and "
                       "long_half_lr's policy, both trained identically), and long_pre3 on the vision table's sem_hardneg_x2 "
                       "semantic encoder (`long_pre3_hn`: `--sem_hard_negatives true --sem_steps 1600`, that encoder and "
-                      "long_pre3's policy, its own pretraining, SFT and RSFT on the new encoder); "
+                      "long_pre3's policy, its own pretraining, SFT and RSFT on the new encoder), and the default's budget in half-size "
+                      "batches (`batch12`: `--batch 12` with 800 pretraining, 3,600 SFT, 400 RSFT and 1,200 policy steps, the "
+                      "default's samples in twice the updates at about the default's cost; `batch8`: a third of the batch, 3x the steps; their own planner and policy); "
                       "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
                       "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
-                      "and long_rsft's policy).")
+                      "and long_rsft's policy).") + intel_summary(r)
 
 
 def dagger(r):
@@ -214,21 +216,26 @@ def vision(r):
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
                      "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
+    return out + intel_summary(r)
+
+
+def intel_summary(r):
+    """A table's Intel rows against the default config trained on that machine at the same seeds."""
     files = {file: load(file) or {"runs": {}} for file, _ in INTEL_DEFAULT.values()}
     bases = {s: files[file]["runs"].get(key) for s, (file, key) in INTEL_DEFAULT.items()}
     intel = {}
     for k, v in r["runs"].items():
         system, seed = k.split("/seed")
-        if v.get("machine") and bases.get(int(seed)):
+        if v.get("machine") and bases.get(int(seed)) and system != "A_full":
             intel.setdefault(system, []).append((seed, v, bases[int(seed)]))
     intel = {system: sorted(rows, key=lambda x: int(x[0])) for system, rows in intel.items()}
     if not intel:
-        return out
+        return []
     ms = lambda xs: f"{statistics.mean(xs):.3f}" + (f" +- {statistics.pstdev(xs):.3f}" if len(xs) > 1 else "")
     pair = lambda rows, get: f"{ms([get(v) for _, v, _ in rows])} vs {ms([get(b) for _, _, b in rows])}"
-    out += ["", "The Intel rows against the default config trained on the same machine at the same seeds (seed 0: "
-            "table 1's evlp_rsft, seeds 1 and 2: the ablations' A_full), mean +- std over the seeds:", "",
-            header("system", "seeds", "SR vs default", "oracle-actor SR vs default", "held-out plan exact vs default")]
+    out = ["", "The Intel rows against the default config trained on the same machine at the same seeds (seed 0: "
+           "table 1's evlp_rsft, seeds 1 and 2: the ablations' A_full), mean +- std over the seeds:", "",
+           header("system", "seeds", "SR vs default", "oracle-actor SR vs default", "held-out plan exact vs default")]
     for system, rows in intel.items():
         out.append(row(system, ",".join(s for s, _, _ in rows), pair(rows, lambda v: v["sr_mean"]),
                        pair(rows, lambda v: v["oracle_actor"]["sr_mean"]), pair(rows, lambda v: v["plan_exact"])))
@@ -375,8 +382,8 @@ def semantic_swap(r):
     return out
 
 
-def swap(r):
-    out = [f"### Planner vs policy: `{r['command']}` (`results/swap_policy.json`)",
+def swap(r, name="swap_policy.json"):
+    out = [f"### Planner vs policy: `{r['command']}` (`results/{name}`)",
            "The two cross pairs of two runs' planners and policies, in the same closed loop "
            f"({r['episodes']} test episodes per task):", "", header("pair", "planner", "policy", *FAMILIES, "SR", "LA valid")]
     for k, v in r["pairs"].items():
@@ -524,6 +531,7 @@ def report():
                section(lambda r: word_errors(r, "word_errors_train.json"), "word_errors_train.json"),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), section(swap, "swap_policy.json"),
+               section(lambda r: swap(r, "swap_policy_batch12.json"), "swap_policy_batch12.json"),
                section(subgoal_regions, "subgoal_regions.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"),

@@ -44,7 +44,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_pre3_hn": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200,   # ... on vision's sem_hardneg_x2 encoder
                              sem_hard_negatives=True, sem_steps=1600),
         "batch12": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200),   # the default's samples
-        # in half-size batches: twice the updates for ~1.1x the compute (the default planner does not fit its training rows)
+        # in half-size batches: twice the updates at about the same cost (the default planner does not fit its training rows)
+        "batch8": dict(batch=8, pretrain_steps=1200, sft_steps=5400, rsft_steps=600, policy_steps=1800),   # ... a third: 3x the updates
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),

@@ -30,18 +30,19 @@ def main():
     ap.add_argument("--a", default="runs/default/planner_rsft.pt,runs/default/policy_multimodal.pt")
     ap.add_argument("--b", default="runs/dagger_s0_control_r4/planner_dagger3.pt,runs/dagger_s0_control_r4/policy_dagger3.pt")
     ap.add_argument("--episodes", type=int, default=50)
+    ap.add_argument("--out", default="results/swap_policy.json")
     args = ap.parse_args()
     cfg = evlp.Config()
     (plan_a, pol_a), (plan_b, pol_b) = args.a.split(","), args.b.split(",")
-    res = {"command": "python experiments/swap_policy.py", "machine": evlp.machine(), "episodes": args.episodes, "pairs": {}}
+    res = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "episodes": args.episodes, "pairs": {}}
     for name, planner, policy in (("planner A + policy B", plan_a, pol_b), ("planner B + policy A", plan_b, pol_a)):
         tok, model, pol = load("default", planner, policy, cfg)
         ev = evlp.evaluate(evlp.System(name, cfg, tok, model, pol), episodes=args.episodes)
         res["pairs"][name] = {"planner": planner, "policy": policy, "sr_mean": ev["sr_mean"], "sr_family": ev["sr_family"],
                               "valid": ev["valid"]}
         print(f"{name}: SR {ev['sr_mean']:.3f}, LA valid {ev['valid']:.3f} ({planner} + {policy})")
-    os.makedirs("results", exist_ok=True)
-    json.dump(res, open("results/swap_policy.json", "w"), indent=1)
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    json.dump(res, open(args.out, "w"), indent=1)
 
 
 if __name__ == "__main__":
