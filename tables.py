@@ -46,6 +46,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "batch12": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200),   # the default's samples
         # in half-size batches: twice the updates at about the same cost (the default planner does not fit its training rows)
         "batch8": dict(batch=8, pretrain_steps=1200, sft_steps=5400, rsft_steps=600, policy_steps=1800),   # ... a third: 3x the updates
+        "long_pre3_b12": dict(batch=12, pretrain_steps=2400, sft_steps=7200, rsft_steps=400, policy_steps=3600),   # long_pre3's samples at 12
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
