@@ -613,8 +613,8 @@ def caption_loss(model, b):
     <unk> slot, which no caption or instruction word maps to, so the vocabulary stays the default's."""
     cap = b["caption"][:, :int((b["caption"] != VOCAB.pad).sum(1).max())]   # (B, L) trimmed to the longest
     cap_in = torch.cat([torch.full_like(cap[:, :1], VOCAB.bos), cap[:, :-1]], 1)
-    act, _ = model([b["x_t"]], torch.full_like(cap[:, :1], VOCAB.unk), act_in=cap_in, want_image=False)
-    return _lm_loss(act, cap)
+    logits, _ = model([b["x_t"]], torch.full_like(cap[:, :1], VOCAB.unk), act_in=cap_in, want_image=False)
+    return _lm_loss(logits, cap)
 
 
 def sft_loss(model, b):
@@ -1135,6 +1135,9 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
     draw = _sampler(len(D["x_t"]), cfg.batch, seed)
     rewards = []
 
+    def read_scene(b):   # not in the paper: the caption term, added to pretraining and SFT only
+        return cfg.caption_weight * caption_loss(model, b) if cfg.caption_weight else 0.0
+
     def step(s):
         b = batch_of(D, draw(), cfg.device)
         if stage == "pretrain":
@@ -1143,9 +1146,9 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
                 loss = loss + idm_loss(model, b)
             if cfg.fdm and cfg.generate:
                 loss = loss + fdm_loss(model, b)
-            return loss + (cfg.caption_weight * caption_loss(model, b) if cfg.caption_weight else 0.0)
+            return loss + read_scene(b)
         if stage in ("sft", "sft_more", "dagger"):
-            return sft_loss(model, b)[0] + (cfg.caption_weight * caption_loss(model, b) if cfg.caption_weight else 0.0)
+            return sft_loss(model, b)[0] + read_scene(b)
         loss, r = rsft_loss(model, b, reward_fn, cfg)
         rewards.append(float(r.mean()))
         return loss
