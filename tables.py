@@ -47,6 +47,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         # in half-size batches: twice the updates at about the same cost (the default planner does not fit its training rows)
         "batch8": dict(batch=8, pretrain_steps=1200, sft_steps=5400, rsft_steps=600, policy_steps=1800),   # ... a third: 3x the updates
         "long_pre3_b12": dict(batch=12, pretrain_steps=2400, sft_steps=7200, rsft_steps=400, policy_steps=3600),   # long_pre3's samples at 12
+        "batch12_hn": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200,   # batch12 on
+                           sem_hard_negatives=True, sem_steps=1600),   # vision's sem_hardneg_x2 encoder: do the two gains add?
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -77,6 +79,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "pre1200_sft400": ("pretrain_x3/planner_pretrain.pt",),
     "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
     "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
+    "batch12_hn": ("vision:sem_hardneg_x2/semantic.pt", "batch12/policy_multimodal.pt"),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_hard_negatives")   # ... and the semantic encoder
