@@ -49,6 +49,11 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_pre3_b12": dict(batch=12, pretrain_steps=2400, sft_steps=7200, rsft_steps=400, policy_steps=3600),   # long_pre3's samples at 12
         "batch12_hn": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200,   # batch12 on
                            sem_hard_negatives=True, sem_steps=1600),   # vision's sem_hardneg_x2 encoder: do the two gains add?
+        "batch12_sft": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200, rl=False),   # their
+        "batch12_hn_sft": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200, rl=False,  # SFT-only
+                               sem_hard_negatives=True, sem_steps=1600),   # controls: 400 more SFT steps instead of RSFT
+        "batch12_hn4": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200,   # ... on a
+                            sem_hard_negatives=True, sem_steps=3200),   # hard-negative encoder trained 4x the default's steps
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -80,6 +85,10 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
     "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
     "batch12_hn": ("vision:sem_hardneg_x2/semantic.pt", "batch12/policy_multimodal.pt"),
+    "batch12_sft": ("batch12/planner_pretrain.pt", "batch12/planner_sft.pt", "batch12/policy_multimodal.pt"),
+    "batch12_hn_sft": ("vision:sem_hardneg_x2/semantic.pt", "batch12_hn/planner_pretrain.pt", "batch12_hn/planner_sft.pt",
+                       "batch12/policy_multimodal.pt"),
+    "batch12_hn4": ("batch12/policy_multimodal.pt",),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_hard_negatives")   # ... and the semantic encoder

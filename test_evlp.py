@@ -823,6 +823,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     pre3_hn = share("budget", "long_pre3_hn")  # another encoder: vision's hard-negative one, and its own pretraining on it
     assert ("vision_s0_sem_hardneg_x2", "semantic.pt") in pre3_hn and ("ref", "semantic.pt") not in pre3_hn
     assert ("budget_s0_long_pre3", "policy_multimodal.pt") in pre3_hn and not any("planner" in f for _, f in pre3_hn)
+    hn_sft = share("budget", "batch12_hn_sft")   # the SFT-only control of batch12_hn: its encoder, pretraining and SFT
+    assert ("vision_s0_sem_hardneg_x2", "semantic.pt") in hn_sft and ("budget_s0_batch12_hn", "planner_sft.pt") in hn_sft
+    assert ("ref", "semantic.pt") not in hn_sft and ("ref", "policy_multimodal.pt") not in hn_sft
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
     own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
