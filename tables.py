@@ -16,6 +16,7 @@ import numpy as np
 import envs
 from evlp import Config, System, config_from_dict, evaluate, machine, pipeline, quick
 
+BATCH12 = dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200)   # the default's samples, 2x the updates
 TABLES = {  # table -> {system: Config overrides}; the first system is the reference whose stages others reuse
     "table1": {
         "evlp_rsft": dict(),
@@ -43,17 +44,13 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "long_pre3": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200),   # ... after 3x the pretraining
         "long_pre3_hn": dict(sft_steps=3600, policy_steps=1800, pretrain_steps=1200,   # ... on vision's sem_hardneg_x2 encoder
                              sem_hard_negatives=True, sem_steps=1600),
-        "batch12": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200),   # the default's samples
-        # in half-size batches: twice the updates at about the same cost (the default planner does not fit its training rows)
+        "batch12": BATCH12,   # the default's samples in half-size batches: twice the updates at about the same cost
+        # (the default planner does not fit its training rows)
         "batch8": dict(batch=8, pretrain_steps=1200, sft_steps=5400, rsft_steps=600, policy_steps=1800),   # ... a third: 3x the updates
         "long_pre3_b12": dict(batch=12, pretrain_steps=2400, sft_steps=7200, rsft_steps=400, policy_steps=3600),   # long_pre3's samples at 12
-        "batch12_hn": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200,   # batch12 on
-                           sem_hard_negatives=True, sem_steps=1600),   # vision's sem_hardneg_x2 encoder: do the two gains add?
-        "batch12_sft": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200, rl=False),   # their
-        "batch12_hn_sft": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200, rl=False,  # SFT-only
-                               sem_hard_negatives=True, sem_steps=1600),   # controls: 400 more SFT steps instead of RSFT
-        "batch12_hn4": dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200,   # ... on a
-                            sem_hard_negatives=True, sem_steps=3200),   # hard-negative encoder trained 4x the default's steps
+        "batch12_hn": dict(**BATCH12, sem_hard_negatives=True, sem_steps=1600),   # on vision's sem_hardneg_x2 encoder: do the gains add?
+        "batch12_sft": dict(**BATCH12, rl=False),   # their SFT-only controls: 400 more SFT steps instead of RSFT
+        "batch12_hn_sft": dict(**BATCH12, rl=False, sem_hard_negatives=True, sem_steps=1600),
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -74,6 +71,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "caption": dict(caption_weight=1.0),   # pretraining and SFT also caption x_t: dense supervision to read every tile
     },
 }
+TABLES["table1_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["table1"].items()}   # table 1 on batch12's schedule
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
@@ -88,7 +86,6 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "batch12_sft": ("batch12/planner_pretrain.pt", "batch12/planner_sft.pt", "batch12/policy_multimodal.pt"),
     "batch12_hn_sft": ("vision:sem_hardneg_x2/semantic.pt", "batch12_hn/planner_pretrain.pt", "batch12_hn/planner_sft.pt",
                        "batch12/policy_multimodal.pt"),
-    "batch12_hn4": ("batch12/policy_multimodal.pt",),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_hard_negatives")   # ... and the semantic encoder
