@@ -106,9 +106,9 @@ def sr_table(res, key="systems"):
     return out
 
 
-def table1(r):
-    out = [f"### Table 1 analog: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/table1.json`)",
-           f"SR per family, {r['eval_episodes']} test episodes per task, mean +- std over the seeds each system has finished.", ""]
+def table1(r, name="table1.json", title="Table 1 analog", intro=""):
+    out = [f"### {title}: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/{name}`)",
+           f"{intro}SR per family, {r['eval_episodes']} test episodes per task, mean +- std over the seeds each system has finished.", ""]
     out += sr_table(r) + ["", "Planner + oracle actor (the planner's words executed by `env.ground`):", ""]
     out += sr_table(r, "oracle_actor") + ["", "Per run: LA valid / exact, closed-loop subgoal PSNR / SSIM / reward, "
                                           "the policy's held-out single-step pick / place accuracy, and the seconds of the stages the run trained "
@@ -119,6 +119,12 @@ def table1(r):
         out.append(row(k, f(v.get("valid")), f(v.get("exact")), f(v.get("psnr"), 2), f(v.get("ssim")), f(v.get("reward")),
                        p["mode"], held(v, f(p["pick_acc"])), held(v, f(p["place_acc"])), f(v.get("seconds"), 0)))
     return out + stale(r)
+
+
+TABLE1_B12 = ("Not in the paper: the same six systems with the default's samples in half-size batches (`--batch 12`, 800 "
+              "pretraining, 3,600 SFT, 400 RSFT / SFT-more and 1,200 policy steps: the budget table's `batch12`, 3.3x the "
+              "default's SR at about its cost), so that the systems are compared where SR is further from zero. evlp_rsft "
+              "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
 
 
 def ablations(r):
@@ -469,7 +475,8 @@ def targets():
     ok = lambda c: "yes" if c else "**no**"
     st, ev, sec = p["stages"], p["eval"], p["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
-    tables = {n: load(f"{n}.json") for n in ("table1", "ablations", "budget", "vision", "dagger")}
+    tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "ablations", "budget", "vision", "dagger")}
+    b12 = (tables["table1_b12"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
     runs = [(f"{n} {k}", v) for n, r in tables.items() if r for k, v in r["runs"].items()]
     best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
@@ -484,6 +491,8 @@ def targets():
         *([("EVLP RSFT closed-loop SR, table 1's seeds", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
             f"{t1['systems']['evlp_rsft']['mean']['std']:.3f} over {t1['systems']['evlp_rsft']['mean']['n_seeds']} seeds",
             ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
+        *([("... on batch12's schedule (`--batch 12`, the default's samples)", "(same)",
+            f"{b12['mean']:.3f} +- {b12['std']:.3f} over {b12['n_seeds']} seeds", ok(b12["mean"] >= 0.9), "table1_b12.json")] if b12 else []),
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
         ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
@@ -519,6 +528,7 @@ def report():
         r = load(name)
         return fn(r) if r is not None else []
     paper = [targets(), world(), section(pipeline, "pipeline_default.json"), section(table1, "table1.json"),
+             section(lambda r: table1(r, "table1_b12.json", "Table 1 analog on batch12's schedule", TABLE1_B12), "table1_b12.json"),
              section(ablations, "ablations.json"), section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json")]
     studies = [last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
