@@ -175,7 +175,10 @@ def budget(r):
                       "semantic encoder (`long_pre3_hn`: `--sem_hard_negatives true --sem_steps 1600`, that encoder and "
                       "long_pre3's policy, its own pretraining, SFT and RSFT on the new encoder), and the default's budget in half-size "
                       "batches (`batch12`: `--batch 12` with 800 pretraining, 3,600 SFT, 400 RSFT and 1,200 policy steps, the "
-                      "default's samples in twice the updates at about the default's cost; `batch8`: a third of the batch, 3x the steps; `long_pre3_b12`: long_pre3's samples at batch 12, 2,400 / 7,200 / 400 / 3,600 steps; their own planner and policy); "
+                      "default's samples in twice the updates at about the default's cost; `batch8`: a third of the batch, 3x the steps; `long_pre3_b12`: long_pre3's samples at batch 12, 2,400 / 7,200 / 400 / 3,600 steps; their own planner and policy), "
+                      "batch12 on the vision table's sem_hardneg_x2 semantic encoder (`batch12_hn`: that encoder, batch12's policy, its own "
+                      "planner stages) and the SFT-only controls of both (`batch12_sft`, `batch12_hn_sft`: 400 more SFT steps in place of "
+                      "RSFT from their pretraining and SFT checkpoints); "
                       "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
                       "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
                       "and long_rsft's policy).") + intel_summary(r)
