@@ -314,10 +314,10 @@ def fig6(r):
     return out
 
 
-def subgoal_regions(r):
+def subgoal_regions(r, name="subgoal_regions.json"):
     keys = ("reward", "psnr", "label_regions", "gen_regions", "matched_regions", "matched_iou", "every_real_change_matched",
             "more_changes_than_real", "no_change_imagined")
-    out = [f"### Algorithm 1's parts of the subgoals: `{r['command']}` (`results/subgoal_regions.json`)",
+    out = [f"### Algorithm 1's parts of the subgoals: `{r['command']}` (`results/{name}`)",
            "Greedy subgoals on 256 held-out demo states (all 20 tasks): mean dynamic reward and PSNR, the change regions of the "
            "real step (label) and of the imagined one (gen), the Hungarian matches and their IoU, how often every real change "
            "is matched, how often the subgoal shows more changes than the real step, or none. `copy x_t`: the subgoal is x_t "
@@ -539,7 +539,7 @@ def report():
                  for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")],
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), *[section(lambda r, n=n: swap(r, n), n) for n in ("swap_policy.json", "swap_policy_batch12.json")],
-               section(subgoal_regions, "subgoal_regions.json"),
+               *[section(lambda r, n=n: subgoal_regions(r, n), n) for n in ("subgoal_regions.json", "subgoal_regions_b12.json")],
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"),
                section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
