@@ -530,16 +530,18 @@ def report():
     def section(fn, name):   # a section is left out until the command that writes its file has run
         r = load(name)
         return fn(r) if r is not None else []
+
+    def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
+        return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(pipeline, "pipeline_default.json"), section(table1, "table1.json"),
              section(lambda r: table1(r, "table1_b12.json", "Table 1 analog on batch12's schedule", TABLE1_B12), "table1_b12.json"),
              section(ablations, "ablations.json"), section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json")]
     studies = [last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
-               *[section(lambda r, n=f"word_errors{k}.json": word_errors(r, n), f"word_errors{k}.json")
-                 for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")],
+               *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")]),
                section(letter_probe, "letter_probe.json"),
-               section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), *[section(lambda r, n=n: swap(r, n), n) for n in ("swap_policy.json", "swap_policy_batch12.json")],
-               *[section(lambda r, n=n: subgoal_regions(r, n), n) for n in ("subgoal_regions.json", "subgoal_regions_b12.json")],
+               section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
+               *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"),
                section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
