@@ -127,14 +127,20 @@ TABLE1_B12 = ("Not in the paper: the same six systems with the default's samples
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
 
 
-def ablations(r):
+ABLATIONS = ("Seed 0 shares session 3's `runs/default` (the AMD EPYC machine; C: session 2's machine), seed 1 the default config "
+             "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`; seed 2 has only A_full, also Intel: the vision "
+             "table's seed-2 base). ")
+ABLATIONS_B12 = ("Not in the paper's schedule: the same ablations on batch12's (`--batch 12`, 800 pretraining, 3,600 SFT, "
+                 "400 RSFT / SFT-more and 1,200 policy steps), all on the Intel Xeon. A_full and F_wo_rl are the budget table's "
+                 "batch12 and batch12_sft runs, reused whole; G_rl_only starts from A_full's pretraining, the others train "
+                 "their own planner stages on A_full's demos, tokenizer, semantic encoder and policy. ")
+
+
+def ablations(r, name="ablations.json", title="Ablations, tables 3 and 4", intro=ABLATIONS):
     seeds = lambda k: sorted(s.split("/seed")[1] for s in r["runs"] if s.split("/")[0] == k)
     systems = sorted({k.split("/")[0] for k in r["runs"]})
-    out = [f"### Ablations, tables 3 and 4: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/ablations.json`)",
-           "Seed 0 shares session 3's `runs/default` (the AMD EPYC machine; C: session 2's machine), seed 1 the default config "
-           "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`; seed 2 has only A_full, also Intel: the vision "
-           "table's seed-2 base). First each system over its seeds (mean +- std), "
-           "then every run.", "", header("system", "seeds", "SR", "oracle-actor SR", "held-out plan exact")]
+    out = [f"### {title}: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/{name}`)",
+           f"{intro}First each system over its seeds (mean +- std), then every run.", "", header("system", "seeds", "SR", "oracle-actor SR", "held-out plan exact")]
     for k in systems:
         vals = lambda get: [x for x in (get(r["runs"][f"{k}/seed{s}"]) for s in seeds(k)) if x is not None]
         ms = lambda xs: ("-" if not xs else f"{xs[0]:.3f} (one seed)" if len(xs) == 1
@@ -328,6 +334,27 @@ def subgoal_regions(r, name="subgoal_regions.json"):
                              "true_next_tokens_vs_decoded_x_t") if n in v]
         for k, name in enumerate(names):
             out.append(row(run if k == 0 else "", name.replace("_", " "), *[f(v[name][x], 2) for x in keys]))
+    return out
+
+
+def ar_exposure(r):
+    out = [f"### Does EVLP-AR's own image prefix mislead it? `{r['command']}` (`results/ar_exposure.json`)",
+           "Greedy image tokens on held-out demo states (all 20 tasks), free-running (`plan()`: AR after its own previous "
+           "positions) and teacher-forced (the SFT forward with the true words and, for AR, the true previous positions; the "
+           "one-pass queries never see the targets). PSNR of the decoded subgoal against the real next frame; `positions "
+           "right`: planner positions whose every sub-id matches the true next tokens, overall and by quarter of the raster "
+           "order; for AR, a position's accuracy after a wrong and after a right previous one. `words right`: only the "
+           "states whose greedy words are exactly the oracle's.", "",
+           header("run", "states", "way", "PSNR", "positions right", "by quarter", "after wrong / right")]
+    for run, v in r["runs"].items():
+        for rows in ("all", "words_right"):
+            for way, x in v[rows].items():
+                n = v["heldout_transitions"] if rows == "all" else f"{v['words_right']:.2f} of them"
+                after = f"{f(x['acc_after_wrong'])} / {f(x['acc_after_right'])}" if "acc_after_wrong" in x else "-"
+                out.append(row(run, n, f"{way.replace('_', '-')}", f(x["psnr"], 2), f(x["position_acc"]),
+                               " / ".join(f(q, 2) for q in x["position_acc_by_quarter"]), after))
+        out.append(row(run, v["heldout_transitions"], "copy x_t", f(v["copy_x_t"]["psnr"], 2), f(v["copy_x_t"]["position_acc"]),
+                       " / ".join(f(q, 2) for q in v["copy_x_t"]["position_acc_by_quarter"]), "-"))
     return out
 
 
@@ -535,13 +562,16 @@ def report():
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(pipeline, "pipeline_default.json"), section(table1, "table1.json"),
              section(lambda r: table1(r, "table1_b12.json", "Table 1 analog on batch12's schedule", TABLE1_B12), "table1_b12.json"),
-             section(ablations, "ablations.json"), section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
+             section(ablations, "ablations.json"),
+             section(lambda r: ablations(r, "ablations_b12.json", "Ablations on batch12's schedule", ABLATIONS_B12), "ablations_b12.json"),
+             section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json")]
     studies = [last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
                *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")]),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
+               section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"),
                section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),

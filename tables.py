@@ -72,6 +72,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
     },
 }
 TABLES["table1_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["table1"].items()}   # table 1 on batch12's schedule
+TABLES["ablations_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["ablations"].items()}   # ... and table 3
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
