@@ -349,7 +349,7 @@ def ar_exposure(r):
     for run, v in r["runs"].items():
         for rows in ("all", "words_right"):
             for way, x in v[rows].items():
-                n = v["heldout_transitions"] if rows == "all" else f"{v['words_right']:.2f} of them"
+                n = v["heldout_transitions"] if rows == "all" else f"{v['words_right_share']:.2f} of them"
                 after = f"{f(x['acc_after_wrong'])} / {f(x['acc_after_right'])}" if "acc_after_wrong" in x else "-"
                 out.append(row(run, n, f"{way.replace('_', '-')}", f(x["psnr"], 2), f(x["position_acc"]),
                                " / ".join(f(q, 2) for q in x["position_acc_by_quarter"]), after))

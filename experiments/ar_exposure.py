@@ -53,7 +53,7 @@ def exposure(run, n=256):
     forced = logits.argmax(-1)
     truth = [evlp.VOCAB.decode(a) for a in b["act"].tolist()]
     words_right = torch.tensor([evlp.VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth)])
-    out = {"ar": cfg.ar, "heldout_transitions": len(truth), "words_right": float(words_right.float().mean())}
+    out = {"ar": cfg.ar, "heldout_transitions": len(truth), "words_right_share": float(words_right.float().mean())}
     for name, rows in (("all", torch.ones_like(words_right)), ("words_right", words_right)):
         out[name] = {"free_running": scores(tok, cfg, free[:, 0], b, rows), "teacher_forced": scores(tok, cfg, forced, b, rows)}
         if cfg.ar:
