@@ -346,15 +346,13 @@ def ar_exposure(r):
            "order; for AR, a position's accuracy after a wrong and after a right previous one. `words right`: only the "
            "states whose greedy words are exactly the oracle's.", "",
            header("run", "states", "way", "PSNR", "positions right", "by quarter", "after wrong / right")]
+    cells = lambda x: (f(x["psnr"], 2), f(x["position_acc"]), " / ".join(f(q, 2) for q in x["position_acc_by_quarter"]),
+                       f"{f(x['acc_after_wrong'])} / {f(x['acc_after_right'])}" if "acc_after_wrong" in x else "-")
     for run, v in r["runs"].items():
         for rows in ("all", "words_right"):
-            for way, x in v[rows].items():
-                n = v["heldout_transitions"] if rows == "all" else f"{v['words_right_share']:.2f} of them"
-                after = f"{f(x['acc_after_wrong'])} / {f(x['acc_after_right'])}" if "acc_after_wrong" in x else "-"
-                out.append(row(run, n, f"{way.replace('_', '-')}", f(x["psnr"], 2), f(x["position_acc"]),
-                               " / ".join(f(q, 2) for q in x["position_acc_by_quarter"]), after))
-        out.append(row(run, v["heldout_transitions"], "copy x_t", f(v["copy_x_t"]["psnr"], 2), f(v["copy_x_t"]["position_acc"]),
-                       " / ".join(f(q, 2) for q in v["copy_x_t"]["position_acc_by_quarter"]), "-"))
+            n = v["heldout_transitions"] if rows == "all" else f"{v['words_right_share']:.2f} of them"
+            out += [row(run, n, way.replace("_", "-"), *cells(x)) for way, x in v[rows].items()]
+        out.append(row(run, v["heldout_transitions"], "copy x_t", *cells(v["copy_x_t"])))
     return out
 
 
