@@ -76,12 +76,12 @@ class Config:
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
     n_head: int = 4                 # attention heads
-    batch: int = 24                 # planner batch size
+    batch: int = 12                 # planner (and policy) batch size; 12 gives 3.3x the SR of 24 at the same samples
     lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
-    pretrain_steps: int = 400       # IDM + FDM joint pretraining steps (Sec. 2.2)
-    sft_steps: int = 1800           # SFT steps (Eq. 3)
-    rsft_steps: int = 200           # RSFT steps (Eq. 5); SFT-only variants train as long with SFT
+    pretrain_steps: int = 800       # IDM + FDM joint pretraining steps (Sec. 2.2)
+    sft_steps: int = 3600           # SFT steps (Eq. 3)
+    rsft_steps: int = 400           # RSFT steps (Eq. 5); SFT-only variants train as long with SFT
     last_lr: float = 0.0            # peak LR of that last stage (RSFT / SFT-more); 0 = lr (re-warms to the peak)
     samples: int = 8                # K: subgoal samples per condition for the RL term
     rl_weight: float = 1.0          # lambda in Eq. 5
@@ -101,7 +101,7 @@ class Config:
     caption_weight: float = 0.0     # not in the paper: > 0 adds caption_loss (read the scene) to pretraining and SFT
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
-    policy_steps: int = 600         # policy training steps
+    policy_steps: int = 1200        # policy training steps
     policy_width: int = 16          # policy conv channels
     goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
     # DAgger (Ross et al. 2011; not in the paper): the oracle relabels the states the system itself reaches

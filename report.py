@@ -62,12 +62,12 @@ def world():
             "```", open(path).read().rstrip(), "```"]
 
 
-def pipeline(r):
+def pipeline(r, name="pipeline_default.json", title="The main job", intro=""):
     st, ev, sec = r["stages"], r["eval"], r["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     fam = ", ".join(f"{k} {v['psnr']:.1f} / {v['ssim']:.3f}" for k, v in tok["per_family"].items())
-    out = [f"### The main job: `{r['command']}` (`results/pipeline_default.json`)",
-           "Held-out measurements use transitions spread over all 20 tasks (`heldout_batch`; 256 for the planner, 512 for the policy). "
+    out = [f"### {title}: `{r['command']}` (`results/{name}`)",
+           intro + "Held-out measurements use transitions spread over all 20 tasks (`heldout_batch`; 256 for the planner, 512 for the policy). "
            f"Measured on {machine(r)}. Stage seconds: "
            + ", ".join(f"{k} {v:.0f}" for k, v in sec.items() if k != "total") + f"; **total {sec['total']:.0f}** (budget 1200).", "",
            header("stage", "held-out measurement", "value", "reference"),
@@ -121,19 +121,31 @@ def table1(r, name="table1.json", title="Table 1 analog", intro=""):
     return out + stale(r)
 
 
-TABLE1_B12 = ("Not in the paper: the same six systems with the default's samples in half-size batches (`--batch 12`, 800 "
-              "pretraining, 3,600 SFT, 400 RSFT / SFT-more and 1,200 policy steps: the budget table's `batch12`, 3.3x the "
-              "default's SR at about its cost), so that the systems are compared where SR is further from zero. evlp_rsft "
+TABLE1_B12 = ("The paper's table 1 systems on the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, 400 RSFT / "
+              "SFT-more and 1,200 policy steps; `BATCH12` in tables.py, the default since session 22 and the budget table's "
+              "`batch12`: batch 24's samples in twice the updates, 3.3x its SR at about its cost). evlp_rsft "
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
+TABLE1_B24 = ("The same six systems on the batch-24 schedule that was the default until session 22 (`BATCH24` in tables.py: "
+              "batch 24, 400 pretraining, 1,800 SFT, 200 RSFT / SFT-more and 600 policy steps; `python evlp.py table1` "
+              "trains them so). ")
 
 
-ABLATIONS = ("Seed 0 shares session 3's `runs/default` (the AMD EPYC machine; C: session 2's machine), seed 1 the default config "
+ABLATIONS = ("On the batch-24 schedule (the default until session 22, `BATCH24`). Seed 0 shares session 3's default run "
+             "(the AMD EPYC machine; C: session 2's machine), seed 1 the batch-24 default "
              "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`; seed 2 has only A_full, also Intel: the vision "
              "table's seed-2 base). ")
-ABLATIONS_B12 = ("Not in the paper's schedule: the same ablations on batch12's (`--batch 12`, 800 pretraining, 3,600 SFT, "
+ABLATIONS_B12 = ("On the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, "
                  "400 RSFT / SFT-more and 1,200 policy steps), all on the Intel Xeon. A_full and F_wo_rl are the budget table's "
                  "batch12 and batch12_sft runs, reused whole; G_rl_only starts from A_full's pretraining, the others train "
                  "their own planner stages on A_full's demos, tokenizer, semantic encoder and policy. ")
+
+
+PIPELINE_B24 = ("`python evlp.py` with the config that was the default until session 22 (batch 24: 400 pretraining, 1,800 SFT, "
+                "200 RSFT and 600 policy steps), renamed from `runs/default` to `runs/default_b24`; today's command for it is "
+                "`python evlp.py --name default_b24 --batch 24 --pretrain_steps 400 --sft_steps 1800 --rsft_steps 200 "
+                "--policy_steps 600`. ")
+B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
+          "(`git checkout f5038b2`; at later commits the command trains from today's default). ")
 
 
 def ablations(r, name="ablations.json", title="Ablations, tables 3 and 4", intro=ABLATIONS):
@@ -172,27 +184,28 @@ def runs_table(r, title, intro):
 
 def budget(r):
     return runs_table(r, "Training budget (not in the paper)",
-                      "The default against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
+                      "On the batch-24 schedule (the default until session 22; `batch12` is today's default). "
+                      "The batch-24 default (`A_full`) against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
                       "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), the language planner (w/o Gen, table 5) at the same budget (`long_lang`) "
                       "long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`) and at half the peak LR "
-                      "(`long_half_lr`, `--lr 1e-3`, Intel, on that machine's default run: its own pretraining and policy) and after 3x "
+                      "(`long_half_lr`, `--lr 1e-3`, Intel, on that machine's batch-24 default run: its own pretraining and policy) and after 3x "
                       "the pretraining (`long_pre3`, `--pretrain_steps 1200`, Intel: vision's pretrain_x3 pretraining and "
                       "long_half_lr's policy, both trained identically), and long_pre3 on the vision table's sem_hardneg_x2 "
                       "semantic encoder (`long_pre3_hn`: `--sem_hard_negatives true --sem_steps 1600`, that encoder and "
-                      "long_pre3's policy, its own pretraining, SFT and RSFT on the new encoder), and the default's budget in half-size "
+                      "long_pre3's policy, its own pretraining, SFT and RSFT on the new encoder), and A_full's budget in half-size "
                       "batches (`batch12`: `--batch 12` with 800 pretraining, 3,600 SFT, 400 RSFT and 1,200 policy steps, the "
-                      "default's samples in twice the updates at about the default's cost; `batch8`: a third of the batch, 3x the steps; `long_pre3_b12`: long_pre3's samples at batch 12, 2,400 / 7,200 / 400 / 3,600 steps; their own planner and policy), "
+                      "same samples in twice the updates at about the same cost, the default since session 22; `batch8`: a third of the batch, 3x the steps; `long_pre3_b12`: long_pre3's samples at batch 12, 2,400 / 7,200 / 400 / 3,600 steps; their own planner and policy), "
                       "batch12 on the vision table's sem_hardneg_x2 semantic encoder (`batch12_hn`: that encoder, batch12's policy, its own "
                       "planner stages) and the SFT-only controls of both (`batch12_sft`, `batch12_hn_sft`: 400 more SFT steps in place of "
                       "RSFT from their pretraining and SFT checkpoints); "
-                      "all take the default run's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
+                      "all take A_full's demos, tokenizer and semantic encoder, the EVLP rows its pretraining too "
                       "(`long_lang` trains its own IDM-only pretraining, SFT and language policy; `long_qxt` its own pretraining "
                       "and long_rsft's policy).") + intel_summary(r)
 
 
 def dagger(r):
     out = runs_table(r, "DAgger (not in the paper)",
-                     "From the default run's policy stage, each round rolls the system out on 50 train-seed episodes per task, "
+                     "On the batch-24 schedule (the default until session 22). From A_full's policy stage, each round rolls the system out on 50 train-seed episodes per task, "
                      "the oracle labels every state it reaches (words, pick / place, and the frame its step gives), and planner and "
                      "policy are fine-tuned for 400 steps each on demos + all relabelled states. The control takes the same "
                      "fine-tuning steps on the demos alone (`--dagger_episodes 0`).")
@@ -205,12 +218,13 @@ def dagger(r):
 
 
 INTEL_DEFAULT = {0: ("table1.json", "evlp_rsft/seed0"), 1: ("ablations.json", "A_full/seed1"),
-                 2: ("ablations.json", "A_full/seed2")}   # the default config trained on the Intel machine, per seed
+                 2: ("ablations.json", "A_full/seed2")}   # the batch-24 default trained on the Intel machine, per seed
 
 
 def vision(r):
     out = runs_table(r, "Can the planner read letters? (not in the paper)",
-                     "The default against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
+                     "On the batch-24 schedule (the default until session 22). "
+                     "The batch-24 default (`A_full`) against a conv-pooling adapter with a 3 x 3-token kernel at stride 2 (`--adapter_kernel 3`), "
                      "so that every letter glyph lies whole inside some position's window, and against one-pass queries that "
                      "start from x_t's context token at their position instead of from the learnable query alone "
                      "(`--query_from_image true`, a copy prior the paper does not have), and against a backbone twice as wide "
@@ -229,13 +243,13 @@ def vision(r):
                      "the hard negatives), and against a planner that also captions x_t in pretraining and SFT (`caption`: "
                      "`--caption_weight 1`, envs describe()'s caption naming every tile's colour, letter and place; not in the paper); "
                      "same demos, tokenizer, semantic encoder and policy, each its own pretraining, SFT and RSFT. "
-                     "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own default run at its seed "
+                     "A row that names a CPU (`(Intel)`) ran on that machine, against that machine's own batch-24 default run at its seed "
                      "(the next table); the others on the AMD EPYC one, against its A_full rows.")
     return out + intel_summary(r)
 
 
 def intel_summary(r):
-    """A table's Intel rows against the default config trained on that machine at the same seeds."""
+    """A table's Intel rows against the batch-24 default trained on that machine at the same seeds."""
     files = {file: load(file) or {"runs": {}} for file, _ in INTEL_DEFAULT.values()}
     bases = {s: files[file]["runs"].get(key) for s, (file, key) in INTEL_DEFAULT.items()}
     intel = {}
@@ -248,7 +262,7 @@ def intel_summary(r):
         return []
     ms = lambda xs: f"{statistics.mean(xs):.3f}" + (f" +- {statistics.pstdev(xs):.3f}" if len(xs) > 1 else "")
     pair = lambda rows, get: f"{ms([get(v) for _, v, _ in rows])} vs {ms([get(b) for _, _, b in rows])}"
-    out = ["", "The Intel rows against the default config trained on the same machine at the same seeds (seed 0: "
+    out = ["", "The Intel rows against the batch-24 default trained on the same machine at the same seeds (seed 0: "
            "table 1's evlp_rsft, seeds 1 and 2: the ablations' A_full), mean +- std over the seeds:", "",
            header("system", "seeds", "SR vs default", "oracle-actor SR vs default", "held-out plan exact vs default")]
     for system, rows in intel.items():
@@ -301,10 +315,11 @@ def pretrain_signal(r):
     return out[:-1]
 
 
-def fig6(r):
+def fig6(r, name="fig6.json", intro=""):
+    steps = len(next(v["train_reward"] for k, v in r["runs"].items() if k.startswith("rsft/")))
     out = [f"### RSFT vs SFT on held-out data, Fig. 6: `{r['command']} --seeds "
-           f"{','.join(sorted({k.split('seed')[1] for k in r['runs']}))}` (`results/fig6.json`, `results/fig6.png`)",
-           "From each seed's default run, its SFT checkpoint trained 200 more steps three ways: RSFT (Eq. 5, the dynamic reward), "
+           f"{','.join(sorted({k.split('seed')[1] for k in r['runs']}))}` (`results/{name}`, `results/{name.replace('.json', '.png')}`)",
+           intro + f"From each seed's default run, its SFT checkpoint trained {steps} more steps three ways: RSFT (Eq. 5, the dynamic reward), "
            "SFT only, and RSFT with the reward's imagined changes found against x_t's own reconstruction (`--reward "
            "dynamic_decoded`, not in the paper); the held-out dynamic reward of greedy subgoals (128 transitions over all 20 "
            "tasks) is probed 9 times along the way (the decoded-reference reward too, for runs trained since it exists). "
@@ -426,8 +441,8 @@ def swap(r, name="swap_policy.json"):
     return out
 
 
-def compressibility(r):
-    out = [f"### Compressibility, App. B.1: `{r['command']}` (`results/compressibility.json`)", "",
+def compressibility(r, name="compressibility.json", intro=""):
+    out = [f"### Compressibility, App. B.1: `{r['command']}` (`results/{name}`)", *([intro] if intro else []), "",
            header("reward", "held-out JPEG kB start -> end", "held-out dynamic reward start -> end", "closed-loop SR")]
     for k, v in r["runs"].items():
         c = v["heldout_curve"]
@@ -497,14 +512,14 @@ def best_tokenizers():
 
 def targets():
     """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
-    p, b, t1 = load("pipeline_default.json"), load("bench.json"), load("table1.json")
+    p, b, t1 = load("pipeline_default.json"), load("bench.json"), load("table1_b12.json")   # table1_b12: the default's schedule
     if p is None or b is None:
         return []
     ok = lambda c: "yes" if c else "**no**"
     st, ev, sec = p["stages"], p["eval"], p["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "ablations", "budget", "vision", "dagger")}
-    b12 = (tables["table1_b12"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
+    b24 = (tables["table1"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
     runs = [(f"{n} {k}", v) for n, r in tables.items() if r for k, v in r["runs"].items()]
     best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
@@ -516,15 +531,15 @@ def targets():
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
         ("EVLP RSFT closed-loop SR, default config", ">= 0.90 mean, every family >= 0.80", f"{ev['sr_mean']:.3f} (lowest family "
          f"{min(ev['sr_family'].values()):.2f})", ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
-        *([("EVLP RSFT closed-loop SR, table 1's seeds", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
+        *([("EVLP RSFT closed-loop SR, table 1's seeds (`python evlp.py table1_b12`)", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
             f"{t1['systems']['evlp_rsft']['mean']['std']:.3f} over {t1['systems']['evlp_rsft']['mean']['n_seeds']} seeds",
-            ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
-        *([("... on batch12's schedule (`--batch 12`, the default's samples)", "(same)",
-            f"{b12['mean']:.3f} +- {b12['std']:.3f} over {b12['n_seeds']} seeds", ok(b12["mean"] >= 0.9), "table1_b12.json")] if b12 else []),
+            ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1_b12.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
+        *([("... on the batch-24 schedule, the default until session 22 (`python evlp.py table1`)", "(same)",
+            f"{b24['mean']:.3f} +- {b24['std']:.3f} over {b24['n_seeds']} seeds", ok(b24["mean"] >= 0.9), "table1.json")] if b24 else []),
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
         ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
-         if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1.json"),
+         if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1_b12.json"),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
         *([(f"... best trained alone at {label} (`{name}`, not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
@@ -558,13 +573,17 @@ def report():
 
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
-    paper = [targets(), world(), section(pipeline, "pipeline_default.json"), section(table1, "table1.json"),
-             section(lambda r: table1(r, "table1_b12.json", "Table 1 analog on batch12's schedule", TABLE1_B12), "table1_b12.json"),
-             section(ablations, "ablations.json"),
-             section(lambda r: ablations(r, "ablations_b12.json", "Ablations on batch12's schedule", ABLATIONS_B12), "ablations_b12.json"),
+    paper = [targets(), world(), section(pipeline, "pipeline_default.json"),
+             section(lambda r: table1(r, "table1_b12.json", "Table 1 analog", TABLE1_B12), "table1_b12.json"),
+             section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
+             section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
+             section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
              section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json")]
-    studies = [last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
+    studies = [section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
+               section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
+               section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
+               last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
                *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")]),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),

@@ -16,7 +16,8 @@ import numpy as np
 import envs
 from evlp import Config, System, config_from_dict, evaluate, machine, pipeline, quick
 
-BATCH12 = dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200)   # the default's samples, 2x the updates
+BATCH24 = dict(batch=24, pretrain_steps=400, sft_steps=1800, rsft_steps=200, policy_steps=600)   # the default until session 22
+BATCH12 = dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200)   # BATCH24's samples, 2x the updates
 TABLES = {  # table -> {system: Config overrides}; the first system is the reference whose stages others reuse
     "table1": {
         "evlp_rsft": dict(),
@@ -51,6 +52,7 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "batch12_hn": dict(**BATCH12, sem_hard_negatives=True, sem_steps=1600),   # on vision's sem_hardneg_x2 encoder: do the gains add?
         "batch12_sft": dict(**BATCH12, rl=False),   # their SFT-only controls: 400 more SFT steps instead of RSFT
         "batch12_hn_sft": dict(**BATCH12, rl=False, sem_hard_negatives=True, sem_steps=1600),
+        "batch12_half_lr": dict(**BATCH12, lr=1e-3),   # today's default at half the peak LR (which helped at batch 24)
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -73,6 +75,8 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
 }
 TABLES["table1_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["table1"].items()}   # table 1 on batch12's schedule
 TABLES["ablations_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["ablations"].items()}   # ... and table 3
+for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained before batch 12 became the default:
+    TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
@@ -85,6 +89,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
     "batch12_hn": ("vision:sem_hardneg_x2/semantic.pt", "batch12/policy_multimodal.pt"),
     "batch12_sft": ("batch12/planner_pretrain.pt", "batch12/planner_sft.pt", "batch12/policy_multimodal.pt"),
+    "batch12_half_lr": ("batch12/demos.npz", "batch12/tokenizer.pt", "batch12/semantic.pt", "batch12/policy_multimodal.pt"),
     "batch12_hn_sft": ("vision:sem_hardneg_x2/semantic.pt", "batch12_hn/planner_pretrain.pt", "batch12_hn/planner_sft.pt",
                        "batch12/policy_multimodal.pt"),
 }

@@ -806,9 +806,22 @@ def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_and_resumes(tmp_p
         tables.fig6(evlp.replace(cfg, name="default"), seeds=(1,), out_path=out)
 
 
+def test_the_default_is_batch12s_schedule_and_the_tables_trained_before_it_keep_batch24s():
+    default = evlp.asdict(evlp.Config())
+    assert all(default[k] == v for k, v in tables.BATCH12.items())
+    for table in ("table1", "ablations", "dagger", "budget", "vision"):   # their stored runs must still match by config
+        for system, o in tables.TABLES[table].items():
+            cfg = evlp.asdict(evlp.replace(evlp.Config(), **o))
+            assert system in ("batch12", "batch8", "long_pre3_b12", "batch12_hn", "batch12_sft", "batch12_hn_sft", "batch12_half_lr") or \
+                cfg["batch"] == 24, (table, system)
+    for table in ("table1_b12", "ablations_b12"):
+        assert all(evlp.replace(evlp.Config(), **o).batch == 12 for o in tables.TABLES[table].values())
+
+
 def test_tables_share_a_stage_only_when_it_would_train_identically():
     base = evlp.Config()
-    share = lambda table, system: tables.shared_stages(table, system, evlp.replace(base, **tables.TABLES[table][system]), base, "ref")
+    ref = lambda table: evlp.replace(base, **next(iter(tables.TABLES[table].values())))   # the table's reference system
+    share = lambda table, system: tables.shared_stages(table, system, evlp.replace(base, **tables.TABLES[table][system]), ref(table), "ref")
     assert ("ref", "policy_multimodal.pt") in share("table1", "evlp_sft")
     assert ("ref", "planner_sft.pt") in share("table1", "evlp_sft")
     long_rsft = share("budget", "long_rsft")   # trains its policy 3x longer: it must not load the reference's
@@ -827,15 +840,14 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert ("vision_s0_sem_hardneg_x2", "semantic.pt") in hn_sft and ("budget_s0_batch12_hn", "planner_sft.pt") in hn_sft
     assert ("ref", "semantic.pt") not in hn_sft and ("ref", "policy_multimodal.pt") not in hn_sft
     assert ("ref", "semantic.pt") in share("vision", "adapter_k3")
-    own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(base, sem_steps=10), base, "ref")
+    own_sem = tables.shared_stages("vision", "adapter_k3", evlp.replace(ref("vision"), sem_steps=10), ref("vision"), "ref")
     assert ("ref", "semantic.pt") not in own_sem and ("ref", "policy_multimodal.pt") in own_sem
     hardneg = share("vision", "sem_hardneg")    # another semantic encoder: it trains its own, and every planner stage
     assert ("ref", "semantic.pt") not in hardneg and ("ref", "policy_multimodal.pt") in hardneg
     assert not any("planner" in f for _, f in hardneg)
     wide = share("vision", "wide")              # another width: the encoders and the policy, no planner stage
     assert ("ref", "tokenizer.pt") in wide and ("ref", "policy_multimodal.pt") in wide and not any("planner" in f for _, f in wide)
-    b12 = lambda system: tables.shared_stages("ablations_b12", system, evlp.replace(base, **tables.TABLES["ablations_b12"][system]),
-                                              evlp.replace(base, **tables.BATCH12), "ref")   # table 3 on batch12's schedule
+    b12 = lambda system: share("ablations_b12", system)   # table 3 on batch12's schedule
     assert ("ref", "planner_pretrain.pt") in b12("G_rl_only") and ("ref", "planner_sft.pt") not in b12("G_rl_only")
     assert ("ref", "policy_multimodal.pt") in b12("B_wo_en") and not any("planner" in f for _, f in b12("B_wo_en"))
 
