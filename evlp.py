@@ -1386,17 +1386,20 @@ def pipeline(cfg, progress=True, until=None):
                 m.update(measure())
                 save_ckpt(path, modules, cfg, m)
                 json.dump(metrics, open(mpath, "w"), indent=1)
-            return
-        m = timed(name, lambda: {**train(), **(measure() if measure else {})})
-        metrics["stages"][name] = m
-        if dist_world() > 1:   # every rank must hold the same weights after a DDP stage
-            metrics.setdefault("ddp", {"world_size": dist_world(), "digests": {}})["digests"][name] = _rank_digests(modules)
-        if rank == 0:
-            save_ckpt(path, modules, cfg, m)
-            json.dump(metrics, open(mpath, "w"), indent=1)
-        _barrier()
-        if progress:
-            print(f"[{name}] {time.strftime('%H:%M:%S')} {_short(m)}")
+        else:
+            m = timed(name, lambda: {**train(), **(measure() if measure else {})})
+            metrics["stages"][name] = m
+            if dist_world() > 1:   # every rank must hold the same weights after a DDP stage
+                metrics.setdefault("ddp", {"world_size": dist_world(), "digests": {}})["digests"][name] = _rank_digests(modules)
+            if rank == 0:
+                save_ckpt(path, modules, cfg, m)
+                json.dump(metrics, open(mpath, "w"), indent=1)
+            _barrier()
+            if progress:
+                print(f"[{name}] {time.strftime('%H:%M:%S')} {_short(m)}")
+        # training draws random numbers and loading does not: reseed, so that the next model's initialization and
+        # training are the same whether this stage trained or was loaded (a resumed or table-shared run is the same run)
+        set_seed(cfg.seed + 1000 * len(used))
 
     demo_path = os.path.join(run, "demos.npz")
     if rank == 0 and not os.path.exists(demo_path):

@@ -759,6 +759,21 @@ def test_pipeline_until_stops_after_the_named_stage_and_later_calls_resume(tmp_p
     assert m["seconds"]["tokenizer"] == before["tokenizer"]   # loaded, not retrained (timers keep the training run)
 
 
+def test_a_resumed_run_trains_what_an_uninterrupted_one_does(tmp_path, monkeypatch):
+    """Each stage reseeds when it ends, so later stages draw the same numbers whether it trained or was loaded:
+    a run resumed after its encoders (or started from another run's, as the tables do) is the same run."""
+    monkeypatch.chdir(tmp_path)
+    cfg = evlp.replace(tiny_cfg(), name="whole", episodes=2)
+    evlp.pipeline(cfg, progress=False, until="policy")
+    os.makedirs("runs/resumed")
+    for f in ("demos.npz", "tokenizer.pt", "semantic.pt"):
+        shutil.copy(f"runs/whole/{f}", f"runs/resumed/{f}")
+    evlp.pipeline(evlp.replace(cfg, name="resumed"), progress=False, until="policy")
+    for f in ("planner_pretrain.pt", "planner_rsft.pt", "policy_multimodal.pt"):
+        a, b = (torch.load(f"runs/{r}/{f}", weights_only=True)["state"] for r in ("whole", "resumed"))
+        assert all(torch.equal(a[m][k], b[m][k]) for m in a for k in a[m]), f
+
+
 def test_last_lr_sets_the_peak_of_the_last_planner_stage_only(monkeypatch):
     seen = []
     monkeypatch.setattr(evlp, "_loop", lambda module, steps, lr, *a, **k: seen.append(lr) or ([0.0], []))
@@ -772,6 +787,8 @@ def test_last_lr_sets_the_peak_of_the_last_planner_stage_only(monkeypatch):
 def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = evlp.replace(tiny_cfg(), eval_episodes=1, episodes=3)
+    toy = {s: {k: v for k, v in o.items() if k not in tables.BATCH24} for s, o in tables.TABLES["table1"].items()}
+    monkeypatch.setitem(tables.TABLES, "table1", toy)   # the systems without their BATCH24 schedule: toy budgets
     out = str(tmp_path / "t1.json")
     res = tables.run_table("table1", cfg, seeds=(0,), systems=("end_to_end", "evlp_rsft"), out_path=out)
     assert set(res["systems"]) == {"end_to_end", "evlp_rsft"} and res["seeds"] == [0]
