@@ -144,6 +144,10 @@ PIPELINE_B24 = ("`python evlp.py` with the config that was the default until ses
                 "200 RSFT and 600 policy steps), renamed from `runs/default` to `runs/default_b24`; today's command for it is "
                 "`python evlp.py --name default_b24 --batch 24 --pretrain_steps 400 --sft_steps 1800 --rsft_steps 200 "
                 "--policy_steps 600`. ")
+PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): today's default config, before the pipeline "
+                 "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
+                 "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
+                 "instead of training them, so the two planners start from other random numbers. ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
           "(`git checkout f5038b2`; at later commits the command trains from today's default). ")
 
@@ -581,6 +585,8 @@ def report():
              section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json")]
     studies = [section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
+               section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
+                                          PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
                section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
                last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),

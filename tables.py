@@ -52,7 +52,6 @@ TABLES = {  # table -> {system: Config overrides}; the first system is the refer
         "batch12_hn": dict(**BATCH12, sem_hard_negatives=True, sem_steps=1600),   # on vision's sem_hardneg_x2 encoder: do the gains add?
         "batch12_sft": dict(**BATCH12, rl=False),   # their SFT-only controls: 400 more SFT steps instead of RSFT
         "batch12_hn_sft": dict(**BATCH12, rl=False, sem_hard_negatives=True, sem_steps=1600),
-        "batch12_half_lr": dict(**BATCH12, lr=1e-3),   # today's default at half the peak LR (which helped at batch 24)
     },
     "vision": {  # not in the paper: can the planner read letters when a position's adapter sees 3 x 3 tokens,
         "A_full": dict(), "adapter_k3": dict(adapter_kernel=3),
@@ -89,7 +88,6 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
     "batch12_hn": ("vision:sem_hardneg_x2/semantic.pt", "batch12/policy_multimodal.pt"),
     "batch12_sft": ("batch12/planner_pretrain.pt", "batch12/planner_sft.pt", "batch12/policy_multimodal.pt"),
-    "batch12_half_lr": ("batch12/demos.npz", "batch12/tokenizer.pt", "batch12/semantic.pt", "batch12/policy_multimodal.pt"),
     "batch12_hn_sft": ("vision:sem_hardneg_x2/semantic.pt", "batch12_hn/planner_pretrain.pt", "batch12_hn/planner_sft.pt",
                        "batch12/policy_multimodal.pt"),
 }

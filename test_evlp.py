@@ -829,7 +829,7 @@ def test_the_default_is_batch12s_schedule_and_the_tables_trained_before_it_keep_
     for table in ("table1", "ablations", "dagger", "budget", "vision"):   # their stored runs must still match by config
         for system, o in tables.TABLES[table].items():
             cfg = evlp.asdict(evlp.replace(evlp.Config(), **o))
-            assert system in ("batch12", "batch8", "long_pre3_b12", "batch12_hn", "batch12_sft", "batch12_hn_sft", "batch12_half_lr") or \
+            assert system in ("batch12", "batch8", "long_pre3_b12", "batch12_hn", "batch12_sft", "batch12_hn_sft") or \
                 cfg["batch"] == 24, (table, system)
     for table in ("table1_b12", "ablations_b12"):
         assert all(evlp.replace(evlp.Config(), **o).batch == 12 for o in tables.TABLES[table].values())
