@@ -76,7 +76,7 @@ class Config:
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
     n_head: int = 4                 # attention heads
-    batch: int = 12                 # planner (and policy) batch size; 12 gives 3.3x the SR of 24 at the same samples
+    batch: int = 12                 # planner (and policy) batch size (24 until session 22: 12 doubles the updates)
     lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
     pretrain_steps: int = 800       # IDM + FDM joint pretraining steps (Sec. 2.2)

@@ -123,7 +123,7 @@ def table1(r, name="table1.json", title="Table 1 analog", intro=""):
 
 TABLE1_B12 = ("The paper's table 1 systems on the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, 400 RSFT / "
               "SFT-more and 1,200 policy steps; `BATCH12` in tables.py, the default since session 22 and the budget table's "
-              "`batch12`: batch 24's samples in twice the updates, 3.3x its SR at about its cost). evlp_rsft "
+              "`batch12`: batch 24's samples in twice the updates, 3.3x its SR over three seeds at about its cost). evlp_rsft "
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
 TABLE1_B24 = ("The same six systems on the batch-24 schedule that was the default until session 22 (`BATCH24` in tables.py: "
               "batch 24, 400 pretraining, 1,800 SFT, 200 RSFT / SFT-more and 600 policy steps; `python evlp.py table1` "
