@@ -864,9 +864,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert not any("planner" in f for _, f in hardneg)
     wide = share("vision", "wide")              # another width: the encoders and the policy, no planner stage
     assert ("ref", "tokenizer.pt") in wide and ("ref", "policy_multimodal.pt") in wide and not any("planner" in f for _, f in wide)
-    b12 = lambda system: share("ablations_b12", system)   # table 3 on batch12's schedule
-    assert ("ref", "planner_pretrain.pt") in b12("G_rl_only") and ("ref", "planner_sft.pt") not in b12("G_rl_only")
-    assert ("ref", "policy_multimodal.pt") in b12("B_wo_en") and not any("planner" in f for _, f in b12("B_wo_en"))
+    g, b = share("ablations_b12", "G_rl_only"), share("ablations_b12", "B_wo_en")   # table 3 on batch12's schedule
+    assert ("ref", "planner_pretrain.pt") in g and ("ref", "planner_sft.pt") not in g
+    assert ("ref", "policy_multimodal.pt") in b and not any("planner" in f for _, f in b)
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
