@@ -66,7 +66,10 @@ class Config:
     fg_weight: float = 5.0          # extra reconstruction weight on non-background pixels (objects are small)
     # semantic encoder (SigLIP stand-in)
     sem_dim: int = 64               # feature channels
-    sem_steps: int = 800            # sigmoid-loss training steps (retrieval jumps from chance after ~300-400)
+    sem_steps: int = 800            # sigmoid-loss training steps (batch 64)
+    sem_lr: float = 2e-3            # peak learning rate
+    sem_warmup: float = 0.1         # warmup fraction (0.03 until session 23: the loss then sat at the one-embedding
+                                    # collapse for hundreds of steps at some seeds, top-1 0.74 after 800)
     sem_hard_negatives: bool = False  # not in the paper: captions with one letter / colour word swapped as extra negatives
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
@@ -917,10 +920,13 @@ def save_ckpt(path, modules, cfg, metrics):
     os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
 
 
+BEFORE_FIELD = {"sem_warmup": 0.03}   # a field's value in configs saved before it existed, where its default has moved
+
+
 def config_from_dict(d):
-    """A stored config dict as a Config: fields added after it was saved take their defaults (the behaviour
-    before they existed), and the adapter kernel is made explicit (0 means g)."""
-    c = replace(Config(), **{k: v for k, v in d.items() if k in Config.__dataclass_fields__})
+    """A stored config dict as a Config: fields added after it was saved take the behaviour before they existed
+    (their default, or BEFORE_FIELD's value), and the adapter kernel is made explicit (0 means g)."""
+    c = replace(Config(), **{**BEFORE_FIELD, **{k: v for k, v in d.items() if k in Config.__dataclass_fields__}})
     return replace(c, adapter_kernel=c.adapter_kernel or c.group)
 
 
@@ -1009,7 +1015,7 @@ class _StepModule(nn.Module):
         return self.step_fn(step)
 
 
-def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0, probe=None):
+def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0, probe=None, warmup=0.03):
     """AdamW + warmup/cosine loop with a tqdm bar; returns the loss trace and `probe()` (a held-out score, no
     gradients) logged 9 times along the schedule. Under torchrun the step runs in DistributedDataParallel
     (weights broadcast from rank 0, gradients averaged over ranks)."""
@@ -1024,7 +1030,7 @@ def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0, probe=None):
         if probe is not None and step % every == 0:
             curve.append((step, probe()))
         for g in opt.param_groups:
-            g["lr"] = cosine_lr(step, steps, lr)
+            g["lr"] = cosine_lr(step, steps, lr, warmup)
         loss = net(step)
         opt.zero_grad(set_to_none=True)
         loss.backward()
@@ -1086,7 +1092,8 @@ def train_semantic(cfg, D, probe=None):
         if cfg.sem_hard_negatives:
             caps = torch.cat([caps, swap_one_word(caps, swaps)])
         return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(caps.to(cfg.device)), sem.t, sem.b)
-    _, curve = _loop(sem, cfg.sem_steps, 2e-3, "semantic", step, cfg, probe=probe and (lambda: probe(sem)))
+    _, curve = _loop(sem, cfg.sem_steps, cfg.sem_lr, "semantic", step, cfg, probe=probe and (lambda: probe(sem)),
+                     warmup=cfg.sem_warmup)
     return sem, ({"heldout_curve": curve} if probe else {})
 
 

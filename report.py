@@ -419,6 +419,21 @@ def semantic_steps(r):
     return out
 
 
+def semantic_schedule(r):
+    out = [f"### Which schedule makes the SigLIP stand-in learn at every seed? `{r['command']}` (`results/semantic_schedule.json`)",
+           "The semantic encoder trained alone on the default run's demos from the pipeline's initialization at each seed "
+           "(800 steps, batch 64), held-out caption top-1 among 64 random captions and among 64 of the frame's own task. "
+           f"`base` is the schedule until session 23, `warm10` the default since. On the {cpu(r['machine'])} machine.", "",
+           header("schedule", "peak LR", "warmup", *[f"seed {s}" for s in sorted({v['seed'] for v in r['runs'].values()})],
+                  "min", "mean", "own-task mean")]
+    for variant in dict.fromkeys(v["variant"] for v in r["runs"].values()):
+        rs = sorted((v for v in r["runs"].values() if v["variant"] == variant), key=lambda v: v["seed"])
+        top = [v["retrieval_top1"] for v in rs]
+        out.append(row(variant, rs[0]["overrides"]["sem_lr"], rs[0]["overrides"]["sem_warmup"], *map(f, top),
+                       f(min(top)), f(statistics.mean(top)), f(statistics.mean(v["retrieval_top1_same_task"] for v in rs))))
+    return out
+
+
 def semantic_swap(r):
     out = [f"### Does the semantic encoder read letters? `{r['command']}` (`results/semantic_swap.json`)",
            "Each run's frozen semantic encoder on held-out frames: caption top-1 among 64 random captions and among 64 of the "
@@ -597,7 +612,7 @@ def report():
                section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"),
-               section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
+               section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))
 

@@ -76,6 +76,8 @@ TABLES["table1_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["table1
 TABLES["ablations_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["ablations"].items()}   # ... and table 3
 for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained before batch 12 became the default:
     TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
+for table in TABLES:   # every table trained its semantic encoders before their warmup became 10% (session 23)
+    TABLES[table] = {system: {"sem_warmup": 0.03, **o} for system, o in TABLES[table].items()}
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
@@ -92,7 +94,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
                        "batch12/policy_multimodal.pt"),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
-SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_hard_negatives")   # ... and the semantic encoder
+SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives")   # ... and the semantic encoder
 UP_TO_SFT = ("demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt")   # a last-stage variant's start
 
 

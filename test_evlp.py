@@ -835,6 +835,16 @@ def test_the_default_is_batch12s_schedule_and_the_tables_trained_before_it_keep_
         assert all(evlp.replace(evlp.Config(), **o).batch == 12 for o in tables.TABLES[table].values())
 
 
+def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_trained_and_the_tables_keep_it():
+    old = evlp.asdict(evlp.Config())
+    del old["sem_lr"], old["sem_warmup"]   # a metrics.json written before session 23 has neither field
+    assert evlp.config_from_dict(old).sem_lr == 2e-3 and evlp.config_from_dict(old).sem_warmup == 0.03
+    assert evlp.Config().sem_warmup == 0.1 and evlp.config_from_dict(evlp.asdict(evlp.Config())).sem_warmup == 0.1
+    for table, systems in tables.TABLES.items():
+        for system, o in systems.items():
+            assert evlp.replace(evlp.Config(), **o).sem_warmup == 0.03, (table, system)
+
+
 def test_tables_share_a_stage_only_when_it_would_train_identically():
     base = evlp.Config()
     ref = lambda table: evlp.replace(base, **next(iter(tables.TABLES[table].values())))   # the table's reference system

@@ -1,11 +1,12 @@
 """python experiments/semantic_steps.py [--seed 2 --steps 1600]: does the SigLIP stand-in that stayed near chance in a
 run (seed 2: held-out caption top-1 0.096 after its 800 steps; seeds 0 and 1: 0.93-0.94) learn later, or never?
 
-Trains the semantic encoder alone on runs/<run>'s demos from the pipeline's initialization at that seed (the same
-torch draws: the pipeline builds two tokenizers, its own and the one train_tokenizer trains, then its semantic
-encoder, before train_semantic builds the one it trains) with `--steps` steps on one cosine schedule, and measures
-held-out retrieval (`evlp.semantic_metrics`: top-1 among 64 random captions and among 64 of the frame's own
-task) 9 times along it. Writes results/semantic_steps.json (one row per seed x steps, resumable).
+Trains the semantic encoder alone on runs/<run>'s demos from the initialization the pipeline had at that seed
+before c764915 reseeded after every stage (the same torch draws: it built two tokenizers, its own and the one
+train_tokenizer trains, then its semantic encoder, before train_semantic builds the one it trains), with session
+22's 3% warmup, `--steps` steps on one cosine schedule, and measures held-out retrieval
+(`evlp.semantic_metrics`: top-1 among 64 random captions and among 64 of the frame's own task) 9 times along it.
+Writes results/semantic_steps.json (one row per seed x steps, resumable).
 """
 import argparse
 import json
@@ -22,7 +23,7 @@ import evlp  # noqa: E402
 
 
 def train(cfg, D, V):
-    """evlp.train_semantic from the pipeline's initialization, with a held-out probe every steps / 8."""
+    """evlp.train_semantic from the pipeline's initialization before c764915, with a held-out probe every steps / 8."""
     evlp.set_seed(cfg.seed)
     evlp.Tokenizer(cfg), evlp.Tokenizer(cfg), evlp.SemanticEncoder(cfg)   # the draws the pipeline makes first
 
@@ -43,7 +44,7 @@ def main():
     torch.set_flush_denormal(True)
     run = os.path.join("runs", args.run)
     cfg = replace(evlp.config_from_dict(json.load(open(os.path.join(run, "metrics.json")))["config"]),
-                  seed=args.seed, sem_steps=args.steps)
+                  seed=args.seed, sem_steps=args.steps, sem_warmup=0.03)   # the warmup it studied (until session 23)
     D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join(run, "demos.npz"))))
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
     res.update({"command": "python experiments/semantic_steps.py --seed S --steps N", "machine": evlp.machine()})
