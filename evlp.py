@@ -68,8 +68,7 @@ class Config:
     sem_dim: int = 64               # feature channels
     sem_steps: int = 800            # sigmoid-loss training steps (batch 64)
     sem_lr: float = 2e-3            # peak learning rate
-    sem_warmup: float = 0.1         # warmup fraction (0.03 until session 23: the loss then sat at the one-embedding
-                                    # collapse for hundreds of steps at some seeds, top-1 0.74 after 800)
+    sem_warmup: float = 0.1         # warmup, a fraction of the steps (0.03 until session 23 stalled at some seeds)
     sem_hard_negatives: bool = False  # not in the paper: captions with one letter / colour word swapped as extra negatives
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)

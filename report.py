@@ -148,6 +148,9 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
                  "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
+PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
+               "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
+               "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
           "(`git checkout f5038b2`; at later commits the command trains from today's default). ")
 
@@ -599,7 +602,9 @@ def report():
              section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
              section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
              section(bench, "bench.json")]
-    studies = [section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
+    studies = [section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
+                                          PIPELINE_W3), "pipeline_default_semwarm3.json"),
+               section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
