@@ -151,6 +151,8 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
+W3_AT = ("Trained from session 22's default (3% semantic warmup, `runs/default_semwarm3`) by the command above at "
+         "commit 93542d8 (`git checkout 93542d8`; its runs renamed with `semwarm3`). ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
           "(`git checkout f5038b2`; at later commits the command trains from today's default). ")
 
@@ -607,6 +609,8 @@ def report():
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
+               section(lambda r: fig6(r, "fig6_semwarm3.json", W3_AT), "fig6_semwarm3.json"),
+               section(lambda r: compressibility(r, "compressibility_semwarm3.json", W3_AT), "compressibility_semwarm3.json"),
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
                section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
                last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
