@@ -1354,6 +1354,9 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
 # ----------------------------------------------------------------------------- the pipeline
 
 
+RERUN_FIELDS = ("name", "device", "threads", "eval_episodes", "dagger_rounds", "dagger_episodes")   # may change on a rerun
+
+
 def pipeline(cfg, progress=True, until=None):
     """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
     Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining.
@@ -1370,6 +1373,11 @@ def pipeline(cfg, progress=True, until=None):
     os.makedirs(run, exist_ok=True)
     mpath = os.path.join(run, "metrics.json")
     metrics = json.load(open(mpath)) if os.path.exists(mpath) else {}
+    if "config" in metrics:   # a finished run: its stages were trained with that config and would load silently
+        stored, now = asdict(config_from_dict(metrics["config"])), asdict(config_from_dict(asdict(cfg)))
+        diff = {k: (v, now[k]) for k, v in stored.items() if k not in RERUN_FIELDS and v != now[k]}
+        if diff:
+            raise ValueError(f"{run} was trained with another config {diff} (stored, now); use another --name or delete it")
     metrics.setdefault("stages", {})
     timers = metrics.setdefault("seconds", {})
 

@@ -734,6 +734,10 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     assert m2["stages"]["planner_sft"]["plan_exact_family"] == m["stages"]["planner_sft"]["plan_exact_family"]
     m3, _ = evlp.pipeline(evlp.replace(cfg, dagger_rounds=2), progress=False)   # one more round: evaluated again
     assert m3["eval"]["after"][-2:] == ["planner_dagger1", "policy_dagger1"] and "1" in m3["dagger_rollouts"]
+    before = {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "t").iterdir()}
+    with pytest.raises(ValueError, match="sem_warmup"):   # stages trained otherwise must not load as if they matched
+        evlp.pipeline(evlp.replace(cfg, dagger_rounds=2, sem_warmup=0.5), progress=False)
+    assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "t").iterdir()} == before   # nothing touched
 
 
 def test_heldout_metrics_spread_over_every_task_not_the_first_rows():
