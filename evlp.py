@@ -1359,7 +1359,8 @@ RERUN_FIELDS = ("name", "device", "threads", "eval_episodes", "dagger_rounds", "
 
 def pipeline(cfg, progress=True, until=None):
     """collect -> tokenizer -> semantic encoder -> IDM+FDM pretraining -> SFT -> RSFT -> policy -> eval.
-    Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining.
+    Every stage saves runs/<name>/<stage>.pt; a rerun loads finished stages instead of retraining (a finished run
+    asked for with another config, beyond RERUN_FIELDS, is refused).
     `until` ("semantic" | "planner_pretrain" | "planner" | "policy") stops after that stage; the models not
     reached yet come back as None. Under torchrun every rank trains (DDP) and rank 0 alone writes files and
     runs the evaluation."""
