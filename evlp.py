@@ -929,6 +929,12 @@ def config_from_dict(d):
     return replace(c, adapter_kernel=c.adapter_kernel or c.group)
 
 
+def config_diff(stored, cfg, fields=None):
+    """{field: (stored, now)} for the `fields` (default: all) where a stored config dict and cfg differ."""
+    a, b = asdict(config_from_dict(stored)), asdict(config_from_dict(asdict(cfg)))
+    return {f: (a[f], b[f]) for f in fields or a if a[f] != b[f]}
+
+
 def load_ckpt(path, modules, cfg, kind):
     """Load state dicts saved by save_ckpt (weights_only=True: no code runs from the file)."""
     try:
@@ -937,8 +943,7 @@ def load_ckpt(path, modules, cfg, kind):
         raise RuntimeError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}: {e}); delete it to retrain") from None
     if not isinstance(ck, dict) or not {"config", "state", "metrics"} <= set(ck):
         raise RuntimeError(f"checkpoint {path} is not an EVLP-mini checkpoint")
-    stored, now = asdict(config_from_dict(ck["config"])), asdict(config_from_dict(asdict(cfg)))
-    diff = {f: (stored[f], now[f]) for f in ARCH_FIELDS[kind] if stored[f] != now[f]}
+    diff = config_diff(ck["config"], cfg, ARCH_FIELDS[kind])
     if diff:
         raise ValueError(f"checkpoint {path} was trained with another config {diff} (stored, now); "
                          "use another --name or delete it")
@@ -1375,8 +1380,7 @@ def pipeline(cfg, progress=True, until=None):
     mpath = os.path.join(run, "metrics.json")
     metrics = json.load(open(mpath)) if os.path.exists(mpath) else {}
     if "config" in metrics:   # a finished run: its stages were trained with that config and would load silently
-        stored, now = asdict(config_from_dict(metrics["config"])), asdict(config_from_dict(asdict(cfg)))
-        diff = {k: (v, now[k]) for k, v in stored.items() if k not in RERUN_FIELDS and v != now[k]}
+        diff = {k: v for k, v in config_diff(metrics["config"], cfg).items() if k not in RERUN_FIELDS}
         if diff:
             raise ValueError(f"{run} was trained with another config {diff} (stored, now); use another --name or delete it")
     metrics.setdefault("stages", {})

@@ -9,12 +9,12 @@ import json
 import os
 import shutil
 import time
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import numpy as np
 
 import envs
-from evlp import Config, System, config_from_dict, evaluate, machine, pipeline, quick
+from evlp import Config, System, config_diff, evaluate, machine, pipeline, quick
 
 BATCH24 = dict(batch=24, pretrain_steps=400, sft_steps=1800, rsft_steps=200, policy_steps=600)   # the default until session 22
 BATCH12 = dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200)   # BATCH24's samples, 2x the updates
@@ -182,7 +182,7 @@ def _source(table, seed, shared):
 def _same_config(name, cfg):
     """Was run `name` trained with cfg in every field but the name?"""
     stored = json.load(open(os.path.join("runs", name, "metrics.json"))).get("config", {})
-    return config_from_dict({**stored, "name": cfg.name}) == config_from_dict(asdict(cfg))
+    return set(config_diff(stored, cfg)) <= {"name"}
 
 
 def _run_with_config(cfg):
