@@ -56,6 +56,7 @@ class Config:
     tok_down: int = 4               # downsampling factor f: frames become (S/f)^2 LFQ tokens
     tok_bits: int = 16              # bits per LFQ token (codebook 2^bits)
     tok_width: int = 64             # conv channels
+    tok_enc_width: int = 0          # encoder (= spatial encoder) channels; 0 = tok_width (the decoder keeps tok_width)
     tok_enc_kernel: int = 1         # encoder conv kernel: 1 = each token sees only its own f x f patch (stable codes)
     tok_steps: int = 2000           # training steps
     tok_lr: float = 6e-3            # peak learning rate
@@ -228,14 +229,15 @@ class Tokenizer(nn.Module):
 
     def __init__(self, cfg):
         super().__init__()
-        f, w = cfg.tok_down, cfg.tok_width
+        f, w, k = cfg.tok_down, cfg.tok_width, cfg.tok_enc_kernel
+        e = cfg.tok_enc_width or w
         self.bits = cfg.tok_bits
-        k = cfg.tok_enc_kernel
-        self.trunk = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, w, k, padding=k // 2), ResBlock(w, k), ResBlock(w, k))
-        self.to_bits = nn.Conv2d(w, cfg.tok_bits, 1)
+        self.trunk = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, e, k, padding=k // 2),
+                                   ResBlock(e, k), ResBlock(e, k))
+        self.to_bits = nn.Conv2d(e, cfg.tok_bits, 1)
         self.decoder = nn.Sequential(nn.Conv2d(cfg.tok_bits, w, 1), ResBlock(w), ResBlock(w), nn.GELU(),
                                      nn.Conv2d(w, 3 * f * f, 1), nn.PixelShuffle(f))
-        self.out_channels = w
+        self.out_channels = e
 
     def features(self, x):                       # (B, 3, S, S) in [0,1] -> (B, w, S/f, S/f)
         return self.trunk(x * 2 - 1)
@@ -903,11 +905,11 @@ def per_family(hits, tasks):
 
 
 ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
-    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "head_bits"),
+    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "head_bits"),
     "semantic": ("image_size", "tok_down", "sem_dim"),
-    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "sem_dim", "group", "adapter_kernel",
-                "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic", "use_spatial", "ar",
-                "query_from_image"),
+    "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
+                "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
+                "use_spatial", "ar", "query_from_image"),
     "policy": ("image_size", "policy_width"),
 }
 

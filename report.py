@@ -413,6 +413,14 @@ def tokenizer_stability(r):
                             "peak learning rate and at half of it.")
 
 
+def tokenizer_capacity(r):
+    return tokenizer_budget(r, "Is it the encoder's width? A capacity screen:", "tokenizer_capacity.json",
+                            "The same measurements as the tables above, on " + r["machine"] + ", from that machine's own "
+                            "default run (`run`): 400-step runs (a fifth of the default's) of the default tokenizer, of "
+                            "wider encoders alone (`tok_enc_width`: the 1 x 1 encoder and so the planner's spatial encoder; "
+                            "the decoder keeps 64 channels), and of the whole tokenizer twice as wide (`tok_width=128`).")
+
+
 def semantic_steps(r):
     out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
            "The semantic encoder trained alone on the default run's demos from the pipeline's initialization at that seed, "
@@ -527,7 +535,8 @@ def soak(r):
 
 def best_tokenizers():
     """The highest held-out PSNR of any tokenizer variant trained alone: at the default's 2,000 steps, and at any budget."""
-    rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json")
+    rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json",
+                                         "tokenizer_capacity.json")
             for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]
     best = lambda rs: max(rs, key=lambda r: r[2]["psnr"])
     at_default = [r for r in rows if r[2]["tok_steps"] == 2000]
@@ -620,7 +629,7 @@ def report():
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
-               section(tokenizer_stability, "tokenizer_stability.json"),
+               section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
                section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))

@@ -366,6 +366,22 @@ def test_lfq_straight_through_gradient_and_entropy_prefers_used_codebook():
     assert evlp.lfq_entropy_loss(spread, group=8) < evlp.lfq_entropy_loss(collapsed, group=8)
 
 
+def test_encoder_width_is_its_own_field_the_spatial_encoder_follows_it_and_0_is_the_old_tokenizer(parts):
+    cfg, _, _, sem = parts
+    torch.manual_seed(0)
+    old = evlp.Tokenizer(cfg)
+    torch.manual_seed(0)
+    same = evlp.Tokenizer(evlp.replace(cfg, tok_enc_width=cfg.tok_width))
+    assert all(torch.equal(a, b) for a, b in zip(old.state_dict().values(), same.state_dict().values()))
+    wide_cfg = evlp.replace(cfg, tok_enc_width=24)
+    wide = evlp.Tokenizer(wide_cfg)
+    x = torch.rand(2, 3, cfg.image_size, cfg.image_size)
+    assert wide.features(x).shape[1] == wide.out_channels == 24
+    assert wide.decoder[0].out_channels == cfg.tok_width                       # the decoder keeps tok_width
+    assert wide(x)[0].shape == x.shape
+    assert evlp.EVLP(wide_cfg, wide, sem).vision(x).shape == (2, cfg.n_pos, cfg.d_model)
+
+
 def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes():
     sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from tokenizer_budget import partition_bound

@@ -89,7 +89,10 @@ def main():
     torch.set_num_threads(2)
     torch.set_flush_denormal(True)
     run = os.path.join("runs", args.run)
-    base = evlp.config_from_dict(json.load(open(os.path.join(run, "metrics.json")))["config"])
+    stored = json.load(open(os.path.join(run, "metrics.json"))).get("config")
+    if stored is None:   # a run stopped after its early stages (pipeline(until=...)) has not written its config yet
+        print(f"{run} is unfinished: taking it to be evlp.Config(name={args.run!r}) (its tokenizer's shape is checked)")
+    base = evlp.config_from_dict(stored or {"name": args.run})
     D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join(run, "demos.npz"))))
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
     res.update({"command": "python " + shlex.join(sys.argv), "machine": evlp.machine(), "run": args.run,
