@@ -148,6 +148,10 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
                  "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
+PRETRAIN_SPATIAL = (" Both rows start from the tokenizer and semantic encoder of a runs/default trained this session on the AMD "
+                    "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages), 400 steps each: the default, "
+                    "whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner, and "
+                    "`train_spatial=false`, which keeps it frozen, so that the code bits stay a linear readout of its features.")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
@@ -305,15 +309,15 @@ def letter_probe(r):
     return out
 
 
-def pretrain_signal(r):
-    out = ["### Does dynamic pretraining beat trivial baselines? `python experiments/pretrain_signal.py` "
-           "(`results/pretrain_signal.json`)",
+def pretrain_signal(r, name="pretrain_signal.json", title="Does dynamic pretraining beat trivial baselines?", intro=""):
+    out = [f"### {title} `python experiments/pretrain_signal.py` (`results/{name}`)",
            "The IDM + FDM stage (Sec. 2.2) trained alone from a run's tokenizer and semantic encoder, measured on 256 held-out "
            "transitions (all 20 tasks) along one cosine schedule. Token accuracy is per 8-bit sub-id; `changed` / `unchanged`: "
-           "the tokens that differ / agree between x_t and x_t+1.", ""]
+           "the tokens that differ / agree between x_t and x_t+1." + intro, ""]
     for key, v in r.items():
         b = v["baselines"]
-        out += [f"`{v['command']}` ({v['seconds']:.0f} s). Baselines: most frequent action {f(b['idm_most_frequent'])}; "
+        out += [f"`{v['command']}` ({v['seconds']:.0f} s, {cpu(v['machine'])}). Baselines: most frequent action "
+                f"{f(b['idm_most_frequent'])}; "
                 f"copying x_t {f(b['copy_xt_psnr'], 2)} dB, its tokens decoded {f(b['copy_xt_tokens_psnr'], 2)} dB, token "
                 f"accuracy {f(b['copy_xt_token_acc'])}; the true next tokens decoded {f(b['true_next_tokens_psnr'], 2)} dB.", "",
                 header("step", "IDM exact", "IDM words", "FDM PSNR", "FDM tokens", "changed", "unchanged")]
@@ -419,6 +423,13 @@ def tokenizer_capacity(r):
                             "default run (`run`): 400-step runs (a fifth of the default's) of the default tokenizer, of "
                             "wider encoders alone (`tok_enc_width`: the 1 x 1 encoder and so the planner's spatial encoder; "
                             "the decoder keeps 64 channels), and of the whole tokenizer twice as wide (`tok_width=128`).")
+
+
+def tokenizer_weighting(r):
+    return tokenizer_budget(r, "Does weighting the objects' pixels more help the thin ones?", "tokenizer_weighting.json",
+                            "The same measurements, machine and run as the capacity screen: 400-step runs with the extra "
+                            "reconstruction weight on non-background pixels (`fg_weight`, default 5: such a pixel weighs 6x) "
+                            "at 1 and 20, and at 20 with the softer entropy temperature.")
 
 
 def semantic_steps(r):
@@ -536,7 +547,7 @@ def soak(r):
 def best_tokenizers():
     """The highest held-out PSNR of any tokenizer variant trained alone: at the default's 2,000 steps, and at any budget."""
     rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json",
-                                         "tokenizer_capacity.json")
+                                         "tokenizer_capacity.json", "tokenizer_weighting.json")
             for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]
     best = lambda rs: max(rs, key=lambda r: r[2]["psnr"])
     at_default = [r for r in rows if r[2]["tok_steps"] == 2000]
@@ -625,11 +636,14 @@ def report():
                last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
                *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")]),
                section(letter_probe, "letter_probe.json"),
-               section(pretrain_signal, "pretrain_signal.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
+               section(pretrain_signal, "pretrain_signal.json"),
+               section(lambda r: pretrain_signal(r, "pretrain_spatial.json", "Does fine-tuning the spatial encoder cost the FDM its copy?",
+                                                 PRETRAIN_SPATIAL), "pretrain_spatial.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
+               section(tokenizer_weighting, "tokenizer_weighting.json"),
                section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))

@@ -18,6 +18,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 import evlp  # noqa: E402
+from tokenizer_budget import parse_overrides  # noqa: E402
 
 
 KEYS = ("idm_exact", "idm_word_acc", "idm_exact_family", "fdm_psnr", "fdm_token_acc", "fdm_token_acc_changed",
@@ -29,11 +30,14 @@ def main():
     ap.add_argument("--run", default="default", help="runs/<run> gives the demos, tokenizer and semantic encoder")
     ap.add_argument("--steps", type=int, default=1200)
     ap.add_argument("--query_from_image", action="store_true", help="the copy-prior queries (evlp.Config)")
+    ap.add_argument("--set", default="", help='other evlp.Config overrides, e.g. "train_spatial=false"')
     ap.add_argument("--out", default="results/pretrain_signal.json")
     args = ap.parse_args()
     torch.set_num_threads(2)
     evlp.set_seed(0)
-    cfg = replace(evlp.Config(), name=args.run, pretrain_steps=args.steps, query_from_image=args.query_from_image)
+    overrides = parse_overrides(args.set)
+    cfg = replace(evlp.Config(), name=args.run, pretrain_steps=args.steps, query_from_image=args.query_from_image,
+                  **overrides)
     tok, sem = evlp.Tokenizer(cfg).eval(), evlp.SemanticEncoder(cfg).eval()
     evlp.load_ckpt(f"runs/{args.run}/tokenizer.pt", {"tokenizer": tok}, cfg, "tokenizer")
     evlp.load_ckpt(f"runs/{args.run}/semantic.pt", {"semantic": sem}, cfg, "semantic")
@@ -57,9 +61,9 @@ def main():
     out = evlp.train_planner(cfg, model, D, "pretrain", args.steps, probe=probe)
     for s, m in out["heldout_curve"]:
         print(f"step {s:5d}", {k: round(v, 3) for k, v in m.items() if not isinstance(v, dict)})
-    flag = " --query_from_image" if args.query_from_image else ""
+    flag = (" --query_from_image" if args.query_from_image else "") + (f' --set "{args.set}"' if args.set else "")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    res[f"{args.run}{'_query_xt' if args.query_from_image else ''}_{args.steps}"] = {
+    res[f"{args.run}{'_query_xt' if args.query_from_image else ''}{'_' + args.set if args.set else ''}_{args.steps}"] = {
         "command": f"python experiments/pretrain_signal.py --run {args.run} --steps {args.steps}{flag}",
         "machine": evlp.machine(), "seconds": time.perf_counter() - t0, "baselines": baselines,
         "curve": out["heldout_curve"], "loss": out["loss"][::10]}
