@@ -148,8 +148,9 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
                  "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
-PRETRAIN_SPATIAL = (" Both rows start from the tokenizer and semantic encoder of a runs/default trained this session on the AMD "
-                    "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages), 400 steps each: the default, "
+PRETRAIN_SPATIAL = (" Both rows (each command with `--out results/pretrain_spatial.json`) start from the tokenizer and semantic "
+                    "encoder of a runs/default trained in session 24 on the AMD machine (`pipeline(Config(), until=\"semantic\")`, "
+                    "the default's first stages), 400 steps each: the default, "
                     "whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner, and "
                     "`train_spatial=false`, which keeps it frozen, so that the code bits stay a linear readout of its features.")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
@@ -319,7 +320,10 @@ def pretrain_signal(r, name="pretrain_signal.json", title="Does dynamic pretrain
         out += [f"`{v['command']}` ({v['seconds']:.0f} s, {cpu(v['machine'])}). Baselines: most frequent action "
                 f"{f(b['idm_most_frequent'])}; "
                 f"copying x_t {f(b['copy_xt_psnr'], 2)} dB, its tokens decoded {f(b['copy_xt_tokens_psnr'], 2)} dB, token "
-                f"accuracy {f(b['copy_xt_token_acc'])}; the true next tokens decoded {f(b['true_next_tokens_psnr'], 2)} dB.", "",
+                f"accuracy {f(b['copy_xt_token_acc'])}; the true next tokens decoded {f(b['true_next_tokens_psnr'], 2)} dB"
+                + (f"; each slot's commonest training sub-id, blind to x_t: token accuracy {f(b['prior_token_acc'])}, changed "
+                   f"{f(b['prior_token_acc_changed'])}, unchanged {f(b['prior_token_acc_unchanged'])}" if "prior_token_acc" in b else "")
+                + ".", "",
                 header("step", "IDM exact", "IDM words", "FDM PSNR", "FDM tokens", "changed", "unchanged")]
         for step, m in v["curve"]:
             out.append(row(step, f(m["idm_exact"]), f(m["idm_word_acc"]), f(m["fdm_psnr"], 2), f(m["fdm_token_acc"]),

@@ -4,7 +4,8 @@ Trains the pretraining stage alone for --steps (one cosine schedule over all of 
 tokenizer and semantic encoder, and measures 9 times on 256 held-out transitions spread over all 20 tasks: IDM exact
 match and word accuracy (teacher-forced), FDM next-frame PSNR and sub-token accuracy, split into the tokens that
 change between x_t and x_t+1 and those that do not. Baselines: the most frequent action; copying x_t (pixels, and
-its tokens decoded, which is what a perfect copy by the planner would give). Writes results/pretrain_signal.json.
+its tokens decoded, which is what a perfect copy by the planner would give); each token slot's commonest sub-id in the
+training next frames (a prior that never looks at x_t). Writes results/pretrain_signal.json.
 """
 import argparse
 import json
@@ -54,6 +55,10 @@ def main():
                  "copy_xt_tokens_psnr": float(evlp.psnr(evlp.to_u8(tok.decode(tok.encode(b["x_t"]))), x_n).mean()),
                  "copy_xt_token_acc": float((copy_targets == b["tgt_next"]).float().mean()),
                  "true_next_tokens_psnr": float(evlp.psnr(evlp.to_u8(tok.decode(evlp.targets_to_ids(b["tgt_next"], cfg))), x_n).mean())}
+    prior = torch.mode(D["tgt_next"], 0).values[None] == b["tgt_next"]   # each slot's commonest training sub-id: blind to x_t
+    changed = copy_targets != b["tgt_next"]
+    baselines.update({"prior_token_acc": float(prior.float().mean()), "prior_token_acc_changed": float(prior[changed].float().mean()),
+                      "prior_token_acc_unchanged": float(prior[~changed].float().mean())})
     print("baselines", {k: round(v, 3) for k, v in baselines.items()})
     model = evlp.EVLP(cfg, tok, sem)
     t0 = time.perf_counter()
@@ -61,7 +66,8 @@ def main():
     out = evlp.train_planner(cfg, model, D, "pretrain", args.steps, probe=probe)
     for s, m in out["heldout_curve"]:
         print(f"step {s:5d}", {k: round(v, 3) for k, v in m.items() if not isinstance(v, dict)})
-    flag = (" --query_from_image" if args.query_from_image else "") + (f' --set "{args.set}"' if args.set else "")
+    flag = (" --query_from_image" if args.query_from_image else "") + (f' --set "{args.set}"' if args.set else "") \
+        + (f" --out {args.out}" if args.out != "results/pretrain_signal.json" else "")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
     res[f"{args.run}{'_query_xt' if args.query_from_image else ''}{'_' + args.set if args.set else ''}_{args.steps}"] = {
         "command": f"python experiments/pretrain_signal.py --run {args.run} --steps {args.steps}{flag}",
