@@ -79,6 +79,7 @@ class Config:
     d_model: int = 128              # transformer width
     n_layer: int = 4                # transformer blocks
     n_head: int = 4                 # attention heads
+    grid_pos_init: float = 0.02     # init std of grid_pos, the positions image tokens and queries share (image features ~0.3)
     batch: int = 12                 # planner (and policy) batch size (24 until session 22: 12 doubles the updates)
     lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
@@ -239,7 +240,7 @@ class Tokenizer(nn.Module):
                                      nn.Conv2d(w, 3 * f * f, 1), nn.PixelShuffle(f))
         self.out_channels = e
 
-    def features(self, x):                       # (B, 3, S, S) in [0,1] -> (B, w, S/f, S/f)
+    def features(self, x):                       # (B, 3, S, S) in [0,1] -> (B, out_channels, S/f, S/f)
         return self.trunk(x * 2 - 1)
 
     def forward(self, x):
@@ -453,7 +454,7 @@ class EVLP(nn.Module):
         self.vision = VisionTower(cfg, tokenizer, semantic)
         self.word = nn.Embedding(len(VOCAB), d)
         self.pos = nn.Parameter(torch.randn(max(self.T_MAX, 3 * cfg.n_pos + L_INSTR + L_ACT + 2), d) * 0.02)
-        self.grid_pos = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)   # shared by image tokens and queries
+        self.grid_pos = nn.Parameter(torch.randn(cfg.n_pos, d) * cfg.grid_pos_init)   # shared by image tokens and queries
         self.queries = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)    # the learnable image query tokens
         self.blocks = nn.ModuleList([Block(d, cfg.n_head) for _ in range(cfg.n_layer)])
         self.ln_f = nn.LayerNorm(d)

@@ -148,11 +148,19 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
                  "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
-PRETRAIN_SPATIAL = (" Both rows (each command with `--out results/pretrain_spatial.json`) start from the tokenizer and semantic "
-                    "encoder of a runs/default trained in session 24 on the AMD machine (`pipeline(Config(), until=\"semantic\")`, "
-                    "the default's first stages), 400 steps each: the default, "
-                    "whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner, and "
-                    "`train_spatial=false`, which keeps it frozen, so that the code bits stay a linear readout of its features.")
+PIPELINE_AMD24 = ("Today's default config at seed 0 on the AMD EPYC machine (session 24): the same config and seed as the main "
+                  "job in README.md (Intel), other kernels and so other weights. Its collect, tokenizer and semantic stages "
+                  "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
+                  "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
+                  "tested). ")
+PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
+                 "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages) and trains 400 steps: the "
+                 "default, whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner; "
+                 "`train_spatial=false`, which keeps it frozen, so that the code bits stay a linear readout of its features "
+                 "(these two ran with `--out results/pretrain_spatial.json`, the file's name until the third row); and "
+                 "`grid_pos_init=0.3` and `1.0`: the grid positions that image tokens and queries share start at the image "
+                 "features' scale (~0.3) or above it instead of 0.02, so that a query could find its own position's image "
+                 "token by position from the start.")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
@@ -630,6 +638,8 @@ def report():
              section(bench, "bench.json")]
     studies = [section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
+               section(lambda r: pipeline(r, "pipeline_default_amd24.json", "Today's default on the AMD machine", PIPELINE_AMD24),
+                       "pipeline_default_amd24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
@@ -641,8 +651,8 @@ def report():
                *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")]),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"),
-               section(lambda r: pretrain_signal(r, "pretrain_spatial.json", "Does fine-tuning the spatial encoder cost the FDM its copy?",
-                                                 PRETRAIN_SPATIAL), "pretrain_spatial.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
+               section(lambda r: pretrain_signal(r, "pretrain_copy.json", "What keeps the FDM from reading x_t?", PRETRAIN_COPY),
+                       "pretrain_copy.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
