@@ -336,6 +336,11 @@ def pretrain_signal(r, name="pretrain_signal.json", title="Does dynamic pretrain
         for step, m in v["curve"]:
             out.append(row(step, f(m["idm_exact"]), f(m["idm_word_acc"]), f(m["fdm_psnr"], 2), f(m["fdm_token_acc"]),
                            f(m["fdm_token_acc_changed"]), f(m["fdm_token_acc_unchanged"])))
+        if "attention" in v:   # rows written before session 24's attention probe lack it
+            a = v["attention"]
+            out += ["", f"At the end, each query's attention to the x_t token at its own grid position, per layer: "
+                    f"{' / '.join(f(x) for x in a['own_position'])} (uniform over the keys it sees: {f(a['uniform'], 4)}); "
+                    f"that token is its most attended key for {' / '.join(f(x) for x in a['own_is_top'])} of the queries."]
         out.append("")
     return out[:-1]
 

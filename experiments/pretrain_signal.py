@@ -26,6 +26,32 @@ KEYS = ("idm_exact", "idm_word_acc", "idm_exact_family", "fdm_psnr", "fdm_token_
         "fdm_token_acc_unchanged")
 
 
+@torch.no_grad()
+def own_position_attention(model, b, cfg):
+    """Per layer, the FDM's attention from each query to the x_t token at its own grid position (mean over heads,
+    queries and transitions; uniform attention would give 1 / the keys a query sees), and how often that token is
+    the query's most attended key: does a query find the patch it should copy?"""
+    model.eval()
+    n, N = len(b["x_t"]), cfg.n_pos
+    x, kinds, valid = model.context([b["x_t"]], evlp._task(n, "<fdm>", "cpu"), act_in=b["act_in"])
+    q, qk = model._image_inputs(n, b["tgt_next"], x[:, :N])
+    T0 = x.shape[1]
+    x, kinds = torch.cat([x, q], 1) + model.pos[:T0 + N], kinds + qk
+    valid = torch.cat([valid, torch.ones(n, N, dtype=torch.bool)], 1)
+    mask = evlp.block_mask(kinds, valid)
+    own, top, i = [], [], torch.arange(N)
+    for blk in model.blocks:
+        a = blk.attn
+        qs, ks, _ = a.qkv(blk.ln1(x)).view(n, x.shape[1], 3, a.n_head, -1).permute(2, 0, 3, 1, 4)   # (B, h, T, c)
+        w = (qs @ ks.transpose(-1, -2) * qs.shape[-1] ** -0.5).masked_fill(~mask, float("-inf")).softmax(-1)
+        w = w[:, :, T0:]                                                                  # (B, h, N queries, T keys)
+        own.append(float(w[:, :, i, i].mean()))
+        top.append(float((w.argmax(-1) == i).float().mean()))
+        x = blk(x, mask)
+    model.train()
+    return {"own_position": own, "own_is_top": top, "uniform": 1.0 / float(mask[0, 0, T0:].sum(-1).float().mean())}
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--run", default="default", help="runs/<run> gives the demos, tokenizer and semantic encoder")
@@ -66,13 +92,15 @@ def main():
     out = evlp.train_planner(cfg, model, D, "pretrain", args.steps, probe=probe)
     for s, m in out["heldout_curve"]:
         print(f"step {s:5d}", {k: round(v, 3) for k, v in m.items() if not isinstance(v, dict)})
+    attention = own_position_attention(model, evlp.heldout_batch(V, 64), cfg)
+    print("attention to the own position's x_t token", attention)
     flag = (" --query_from_image" if args.query_from_image else "") + (f' --set "{args.set}"' if args.set else "") \
         + (f" --out {args.out}" if args.out != "results/pretrain_signal.json" else "")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
     res[f"{args.run}{'_query_xt' if args.query_from_image else ''}{'_' + args.set if args.set else ''}_{args.steps}"] = {
         "command": f"python experiments/pretrain_signal.py --run {args.run} --steps {args.steps}{flag}",
         "machine": evlp.machine(), "seconds": time.perf_counter() - t0, "baselines": baselines,
-        "curve": out["heldout_curve"], "loss": out["loss"][::10]}
+        "curve": out["heldout_curve"], "loss": out["loss"][::10], "attention": attention}
     json.dump(res, open(args.out, "w"), indent=1)
 
 
