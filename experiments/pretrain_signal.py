@@ -49,7 +49,7 @@ def own_position_attention(model, b, cfg):
         top.append(float((w.argmax(-1) == i).float().mean()))
         x = blk(x, mask)
     model.train()
-    return {"own_position": own, "own_is_top": top, "uniform": 1.0 / float(mask[0, 0, T0:].sum(-1).float().mean())}
+    return {"own_position": own, "own_is_top": top, "uniform": float((1.0 / mask[:, 0, T0:].sum(-1).float()).mean())}
 
 
 def main():
