@@ -31,25 +31,24 @@ def own_position_attention(model, b, cfg):
     """Per layer, the FDM's attention from each query to the x_t token at its own grid position (mean over heads,
     queries and transitions; uniform attention would give 1 / the keys a query sees), and how often that token is
     the query's most attended key: does a query find the patch it should copy?"""
-    model.eval()
-    n, N = len(b["x_t"]), cfg.n_pos
-    x, kinds, valid = model.context([b["x_t"]], evlp._task(n, "<fdm>", "cpu"), act_in=b["act_in"])
-    q, qk = model._image_inputs(n, b["tgt_next"], x[:, :N])
-    T0 = x.shape[1]
-    x, kinds = torch.cat([x, q], 1) + model.pos[:T0 + N], kinds + qk
-    valid = torch.cat([valid, torch.ones(n, N, dtype=torch.bool)], 1)
-    mask = evlp.block_mask(kinds, valid)
-    own, top, i = [], [], torch.arange(N)
-    for blk in model.blocks:
-        a = blk.attn
-        qs, ks, _ = a.qkv(blk.ln1(x)).view(n, x.shape[1], 3, a.n_head, -1).permute(2, 0, 3, 1, 4)   # (B, h, T, c)
-        w = (qs @ ks.transpose(-1, -2) * qs.shape[-1] ** -0.5).masked_fill(~mask, float("-inf")).softmax(-1)
-        w = w[:, :, T0:]                                                                  # (B, h, N queries, T keys)
-        own.append(float(w[:, :, i, i].mean()))
+    N, i, own, top, seen = cfg.n_pos, torch.arange(cfg.n_pos), [], [], []
+
+    def probe(attn, args):   # the model's own forward: each layer's attention input and mask
+        x, mask = args[0], args[1]
+        q, k, _ = attn.qkv(x).view(*x.shape[:2], 3, attn.n_head, -1).permute(2, 0, 3, 1, 4)   # (B, h, T, c)
+        w = (q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5).masked_fill(~mask, float("-inf")).softmax(-1)[:, :, -N:]
+        own.append(float(w[:, :, i, i].mean()))                                          # queries are the last N
         top.append(float((w.argmax(-1) == i).float().mean()))
-        x = blk(x, mask)
-    model.train()
-    return {"own_position": own, "own_is_top": top, "uniform": float((1.0 / mask[:, 0, T0:].sum(-1).float()).mean())}
+        seen.append(mask[:, 0, -N:].sum(-1).float())
+    hooks = [blk.attn.register_forward_pre_hook(probe) for blk in model.blocks]
+    model.eval()
+    try:
+        evlp.fdm_loss(model, b)
+    finally:
+        for h in hooks:
+            h.remove()
+        model.train()
+    return {"own_position": own, "own_is_top": top, "uniform": float((1.0 / seen[0]).mean())}
 
 
 def main():
