@@ -102,6 +102,8 @@ class Config:
     plan_text: bool = True          # False = visual planner only (subgoal images, no text)
     ar: bool = False                # True = EVLP-AR: autoregressive image tokens with a KV cache
     query_from_image: bool = False  # not in the paper: each query starts from x_t's token at its position (a copy prior)
+    query_locality: float = 0.0     # not in the paper: > 0 = initial learnable attention bias (per layer and head) from
+                                    # each query to x_t's token at its own grid position (a locality prior)
     caption_weight: float = 0.0     # not in the paper: > 0 adds caption_loss (read the scene) to pretraining and SFT
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
@@ -177,6 +179,7 @@ class Vocab:
 
 VOCAB = Vocab()
 L_INSTR, L_ACT, L_CAPTION = 14, 15, 96   # max words (+eos) of an instruction, an action and a caption
+QUERY = 99   # segment kind of the one-pass query block (block_mask)
 
 # ----------------------------------------------------------------------------- LFQ tokenizer (Sec. 2.1)
 
@@ -456,6 +459,8 @@ class EVLP(nn.Module):
         self.pos = nn.Parameter(torch.randn(max(self.T_MAX, 3 * cfg.n_pos + L_INSTR + L_ACT + 2), d) * 0.02)
         self.grid_pos = nn.Parameter(torch.randn(cfg.n_pos, d) * cfg.grid_pos_init)   # shared by image tokens and queries
         self.queries = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)    # the learnable image query tokens
+        if cfg.query_locality:   # (n_layer, n_head) logit bonus on the own position's x_t token
+            self.locality = nn.Parameter(torch.full((cfg.n_layer, cfg.n_head), float(cfg.query_locality)))
         self.blocks = nn.ModuleList([Block(d, cfg.n_head) for _ in range(cfg.n_layer)])
         self.ln_f = nn.LayerNorm(d)
         self.lm_head = nn.Linear(d, len(VOCAB), bias=False)
@@ -488,7 +493,7 @@ class EVLP(nn.Module):
         context tokens (B, N, d), added to the queries under query_from_image."""
         if not self.cfg.ar:
             q = self.queries + (frame if self.cfg.query_from_image else self.grid_pos)
-            return q.expand(B, -1, -1), [99] * self.cfg.n_pos
+            return q.expand(B, -1, -1), [QUERY] * self.cfg.n_pos
         emb = self._embed_sub(prev_targets[:, :-1])
         x = torch.cat([self.img_bos.expand(B, 1, -1), emb], 1) + self.grid_pos
         return x, [-1] * self.cfg.n_pos
@@ -501,14 +506,28 @@ class EVLP(nn.Module):
         """Run one chunk through the blocks, appending to `cache` (dict) when given."""
         T0 = cache["valid"].shape[1] if cache and "valid" in cache else 0
         x = x + self.pos[T0:T0 + x.shape[1]]
-        mask = block_mask(kinds, valid, cache["valid"] if T0 else None).to(x.device)
+        mask = block_mask(kinds, valid, cache["valid"] if T0 else None).to(x.device)   # (B, 1, T, S)
+        own = self._own_position(kinds, mask.shape[-1], x.device) if self.cfg.query_locality else None
+        if own is not None:   # the bias needs an additive (float) mask
+            mask = torch.zeros(mask.shape, device=x.device).masked_fill(~mask, float("-inf"))
         layers = None
         if cache is not None:
             layers = cache.setdefault("layers", [dict() for _ in self.blocks])
             cache["valid"] = torch.cat([cache["valid"], valid], 1) if T0 else valid
         for i, blk in enumerate(self.blocks):
-            x = blk(x, mask, layers[i] if layers else None)
+            m = mask if own is None else mask + self.locality[i][:, None, None] * own   # (B, h, T, S)
+            x = blk(x, m, layers[i] if layers else None)
         return self.ln_f(x)
+
+    def _own_position(self, kinds, n_keys, device):
+        """(T, S) indicator: query i (this chunk's QUERY rows, in grid order) -> key i, x_t's token at the same
+        grid position (x_t is always the first image, keys 0..N-1). None when the chunk has no queries."""
+        rows = [t for t, k in enumerate(kinds) if k == QUERY]
+        if not rows:
+            return None
+        own = torch.zeros(len(kinds), n_keys, device=device)
+        own[rows, torch.arange(len(rows))] = 1.0
+        return own
 
     def image_logits(self, h):                   # (B, N, d) -> (B, N, n_sub, C)
         return self.img_head(h).view(*h.shape[:2], self.cfg.n_sub, 2 ** self.cfg.head_bits)
@@ -910,7 +929,7 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
     "semantic": ("image_size", "tok_down", "sem_dim"),
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
-                "use_spatial", "ar", "query_from_image"),
+                "use_spatial", "ar", "query_from_image", "query_locality"),
     "policy": ("image_size", "policy_width"),
 }
 

@@ -161,6 +161,11 @@ PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a
                  "`grid_pos_init=0.3` and `1.0`: the grid positions that image tokens and queries share start at the image "
                  "features' scale (~0.3) or above it instead of 0.02, so that a query could find its own position's image "
                  "token by position from the start.")
+PRETRAIN_LOCALITY = (" The same start as the section above (runs/default's tokenizer and semantic encoder, session 24, AMD), 400 "
+                     "steps, with `query_locality` (not in the paper): a learnable attention bias per layer and head, "
+                     "started at 3, 6 or 10, on each query's logit for x_t's token at its own grid position (e^6 = 403 against "
+                     "the 143 other keys: ~74% of the attention at the start). The default row (no bias) is the first one "
+                     "of the section above.")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
@@ -340,7 +345,9 @@ def pretrain_signal(r, name="pretrain_signal.json", title="Does dynamic pretrain
             a = v["attention"]
             out += ["", f"At the end, each query's attention to the x_t token at its own grid position, per layer: "
                     f"{' / '.join(f(x) for x in a['own_position'])} (uniform over the keys it sees: {f(a['uniform'], 4)}); "
-                    f"that token is its most attended key for {' / '.join(f(x) for x in a['own_is_top'])} of the queries."]
+                    f"that token is its most attended key for {' / '.join(f(x) for x in a['own_is_top'])} of the queries"
+                    + (f"; the learned locality bias ended at {' / '.join(f(x, 2) for x in a['locality_bias'])} (mean over heads)"
+                       if "locality_bias" in a else "") + "."]
         out.append("")
     return out[:-1]
 
@@ -657,7 +664,9 @@ def report():
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"),
                section(lambda r: pretrain_signal(r, "pretrain_copy.json", "What keeps the FDM from reading x_t?", PRETRAIN_COPY),
-                       "pretrain_copy.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
+                       "pretrain_copy.json"),
+               section(lambda r: pretrain_signal(r, "pretrain_locality.json", "Does a locality prior let the FDM copy x_t?",
+                                                 PRETRAIN_LOCALITY), "pretrain_locality.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),

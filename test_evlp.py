@@ -445,16 +445,27 @@ def test_sampling_times_reports_batched_and_sequential_ar(parts):
     assert set(t) == keys and all(v > 0 for v in t.values())
 
 
-@pytest.mark.parametrize("query_from_image", [False, True])
-def test_plan_matches_teacher_forced_forward_one_pass(parts, query_from_image):
+@pytest.mark.parametrize("flags", [{}, {"query_from_image": True}, {"query_locality": 3.0}])
+def test_plan_matches_teacher_forced_forward_one_pass(parts, flags):
     cfg, D, tok, sem = parts
     torch.manual_seed(3)
-    model = evlp.EVLP(evlp.replace(cfg, query_from_image=query_from_image), tok, sem).eval()
+    model = evlp.EVLP(evlp.replace(cfg, **flags), tok, sem).eval()
     b = evlp.batch_of(D, torch.arange(3))
     act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=True)
     act_in = torch.cat([torch.full((3, 1), evlp.VOCAB.bos), act[:, :-1]], 1)
     _, logits = model([b["x_t"]], evlp._task(3, "<plan>", "cpu"), b["instr"], act_in, image_targets=ids[:, 0])
     assert torch.equal(logits.argmax(-1), ids[:, 0]), "plan() and the training forward build different queries"
+
+
+def test_locality_prior_biases_each_query_toward_its_own_x_t_token_and_learns(parts):
+    cfg, D, tok, sem = parts
+    model = evlp.EVLP(evlp.replace(cfg, query_locality=3.0), tok, sem)
+    N, kinds = cfg.n_pos, [1] * cfg.n_pos + [-1] * 4 + [evlp.QUERY] * cfg.n_pos
+    own = model._own_position(kinds, len(kinds), "cpu")
+    assert torch.equal(own[-N:, :N], torch.eye(N)) and own.sum() == N, "query i must point at x_t's token i only"
+    assert model._own_position(kinds[:-N], len(kinds), "cpu") is None, "a chunk without queries gets no bias"
+    evlp.fdm_loss(model, evlp.batch_of(D, torch.arange(4))).backward()
+    assert model.locality.grad.abs().sum() > 0, "the bias is a learnable parameter of every layer and head"
 
 
 def test_image_logprob_equals_naive_loop():

@@ -36,10 +36,12 @@ def own_position_attention(model, b, cfg):
     def probe(attn, args):   # the model's own forward: each layer's attention input and mask
         x, mask = args[0], args[1]
         q, k, _ = attn.qkv(x).view(*x.shape[:2], 3, attn.n_head, -1).permute(2, 0, 3, 1, 4)   # (B, h, T, c)
-        w = (q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5).masked_fill(~mask, float("-inf")).softmax(-1)[:, :, -N:]
+        logits = q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5
+        logits = logits.masked_fill(~mask, float("-inf")) if mask.dtype == torch.bool else logits + mask  # + locality bias
+        w = logits.softmax(-1)[:, :, -N:]
         own.append(float(w[:, :, i, i].mean()))                                          # queries are the last N
         top.append(float((w.argmax(-1) == i).float().mean()))
-        seen.append(mask[:, 0, -N:].sum(-1).float())
+        seen.append((mask if mask.dtype == torch.bool else mask > float("-inf"))[:, 0, -N:].sum(-1).float())
     hooks = [blk.attn.register_forward_pre_hook(probe) for blk in model.blocks]
     model.eval()
     try:
@@ -48,7 +50,10 @@ def own_position_attention(model, b, cfg):
         for h in hooks:
             h.remove()
         model.train()
-    return {"own_position": own, "own_is_top": top, "uniform": float((1.0 / seen[0]).mean())}
+    out = {"own_position": own, "own_is_top": top, "uniform": float((1.0 / seen[0]).mean())}
+    if cfg.query_locality:   # where training took the learnable bias, per layer (mean over heads)
+        out["locality_bias"] = model.locality.mean(1).tolist()
+    return out
 
 
 def main():
