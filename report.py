@@ -153,6 +153,11 @@ PIPELINE_AMD24 = ("Today's default config at seed 0 on the AMD EPYC machine (ses
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
+PIPELINE_LOC6 = ("Today's default with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
+                 "below, started at 6), seed 0, AMD EPYC (session 25); its collect, tokenizer and semantic stages copied "
+                 "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
+                 "rest trained by the command above. The stage seconds are not comparable with the section above: the "
+                 "policy stage, which the flag does not touch, took 208 s against 156 s (the VM ran slower that hour). ")
 PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
                  "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages) and trains 400 steps: the "
                  "default, whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner; "
@@ -652,6 +657,8 @@ def report():
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
                section(lambda r: pipeline(r, "pipeline_default_amd24.json", "Today's default on the AMD machine", PIPELINE_AMD24),
                        "pipeline_default_amd24.json"),
+               section(lambda r: pipeline(r, "pipeline_loc6_amd25.json", "The locality prior in the whole pipeline", PIPELINE_LOC6),
+                       "pipeline_loc6_amd25.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
