@@ -623,6 +623,10 @@ def targets():
          ok(pre.get("idm_exact", 0) > pre.get("idm_most_frequent_baseline", 1)), "pipeline_default.json"),
         ("FDM after pretraining vs copying x_t (PSNR)", "above", f"{f(pre.get('fdm_psnr'), 2)} vs {f(pre.get('copy_xt_psnr'), 2)} dB",
          ok(pre.get("fdm_psnr", 0) > pre.get("copy_xt_psnr", 99)), "pipeline_default.json"),
+        *([("... with the locality prior (`--query_locality 6`, not in the paper, not the default; AMD)", "above",
+            f"{f(lp['fdm_psnr'], 2)} vs {f(lp['copy_xt_psnr'], 2)} dB (after RSFT {f(loc['stages']['planner_rsft']['fdm_psnr'], 2)})",
+            ok(lp["fdm_psnr"] > lp["copy_xt_psnr"]), "pipeline_loc6_amd25.json")]
+          if (loc := load("pipeline_loc6_amd25.json")) and (lp := loc["stages"]["planner_pretrain"]) else []),
         ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), "bench.json"),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), "bench.json"),
