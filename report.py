@@ -158,6 +158,10 @@ PIPELINE_LOC6 = ("Today's default with `--query_locality 6` (not in the paper: t
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
                  "rest trained by the command above. The stage seconds are not comparable with the section above: the "
                  "policy stage, which the flag does not touch, took 208 s against 156 s (the VM ran slower that hour). ")
+PIPELINE_LR1E3 = ("Today's default with the planner's peak LR halved (`--lr 1e-3`; at batch 24 it wrote better words and got a "
+                  "higher SR at each of seeds 0, 1 and 2), seed 0, AMD EPYC (session 25), its collect, tokenizer and semantic "
+                  "stages copied from runs/default_amd24 (SR 0.133) as in the section above. Stage seconds: the VM ran "
+                  "~1.5x slower that hour (policy stage 231 s against 156 s). ")
 PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
                  "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages) and trains 400 steps: the "
                  "default, whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner; "
@@ -663,6 +667,8 @@ def report():
                        "pipeline_default_amd24.json"),
                section(lambda r: pipeline(r, "pipeline_loc6_amd25.json", "The locality prior in the whole pipeline", PIPELINE_LOC6),
                        "pipeline_loc6_amd25.json"),
+               section(lambda r: pipeline(r, "pipeline_lr1e3_amd25.json", "Half the planner's peak LR at batch 12", PIPELINE_LR1E3),
+                       "pipeline_lr1e3_amd25.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
