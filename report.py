@@ -601,7 +601,8 @@ def targets():
     best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
-    quick = load("pipeline_quick.json")
+    quick, loc = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json")
+    lp = loc["stages"]["planner_pretrain"] if loc else None
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
@@ -630,7 +631,7 @@ def targets():
         *([("... with the locality prior (`--query_locality 6`, not in the paper, not the default; AMD)", "above",
             f"{f(lp['fdm_psnr'], 2)} vs {f(lp['copy_xt_psnr'], 2)} dB (after RSFT {f(loc['stages']['planner_rsft']['fdm_psnr'], 2)})",
             ok(lp["fdm_psnr"] > lp["copy_xt_psnr"]), "pipeline_loc6_amd25.json")]
-          if (loc := load("pipeline_loc6_amd25.json")) and (lp := loc["stages"]["planner_pretrain"]) else []),
+          if loc else []),
         ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), "bench.json"),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), "bench.json"),

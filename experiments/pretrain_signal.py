@@ -35,13 +35,13 @@ def own_position_attention(model, b, cfg):
 
     def probe(attn, args):   # the model's own forward: each layer's attention input and mask
         x, mask = args[0], args[1]
+        if mask.dtype == torch.bool:   # as SDPA reads it; a float mask is already additive (it holds the locality bias)
+            mask = torch.zeros(mask.shape).masked_fill(~mask, float("-inf"))
         q, k, _ = attn.qkv(x).view(*x.shape[:2], 3, attn.n_head, -1).permute(2, 0, 3, 1, 4)   # (B, h, T, c)
-        logits = q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5
-        logits = logits.masked_fill(~mask, float("-inf")) if mask.dtype == torch.bool else logits + mask  # + locality bias
-        w = logits.softmax(-1)[:, :, -N:]
+        w = (q @ k.transpose(-1, -2) * q.shape[-1] ** -0.5 + mask).softmax(-1)[:, :, -N:]
         own.append(float(w[:, :, i, i].mean()))                                          # queries are the last N
         top.append(float((w.argmax(-1) == i).float().mean()))
-        seen.append((mask if mask.dtype == torch.bool else mask > float("-inf"))[:, 0, -N:].sum(-1).float())
+        seen.append((mask[:, 0, -N:] > float("-inf")).sum(-1).float())
     hooks = [blk.attn.register_forward_pre_hook(probe) for blk in model.blocks]
     model.eval()
     try:
