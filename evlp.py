@@ -1525,9 +1525,11 @@ def pipeline(cfg, progress=True, until=None):
 
 def notebook_config(quick_mode=False):
     """The run the notebooks share: runs/default once `python evlp.py` has finished it, else a notebook-sized
-    run that the first notebook to need a stage trains (the next ones load it); --quick budgets for CI."""
+    run that the first notebook to need a stage trains (the next ones load it); for CI, --quick budgets at toy
+    widths (a smoke run of every cell: its numbers mean nothing)."""
     if quick_mode:
-        return replace(quick(Config()), name="nb_quick")
+        return replace(quick(Config()), name="nb_quick", d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8,
+                       policy_width=8)
     done = os.path.join("runs", "default", "metrics.json")
     if os.path.exists(done) and "eval" in json.load(open(done)):
         return Config()
