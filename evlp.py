@@ -1609,17 +1609,20 @@ def machine():
     return f"{model}, {os.cpu_count()} cores, torch {torch.__version__}"
 
 
-def bench(quick_mode=False, out_path=None):
-    """python evlp.py bench: sampling efficiency (one-pass vs AR over K and N), stage throughput, env and
-    reward speed, peak memory. Writes results/bench.json and .png (--quick: results/bench_quick.*)."""
+def bench(quick_mode=False, out_path=None, name="default"):
+    """python evlp.py bench [--name run]: sampling efficiency (one-pass vs AR over K and N), stage throughput, env
+    and reward speed, peak memory, with runs/<name>'s trained weights when it has them. Writes results/bench.json
+    and .png (another run: results/bench_<name>.*; --quick: results/bench_quick.*)."""
     import resource
     torch.set_num_threads(2)
     set_seed(0)
-    cfg = Config()
+    cfg = replace(Config(), name=name)
     if quick_mode:
         cfg = replace(quick(cfg), tok_steps=5)
-    out_path = out_path or ("results/bench_quick.json" if quick_mode else "results/bench.json")
-    res = {"command": "python evlp.py bench" + (" --quick" if quick_mode else ""), "threads": 2, "machine": machine()}
+    suffix = "_quick" if quick_mode else "" if name == "default" else f"_{name}"
+    out_path = out_path or f"results/bench{suffix}.json"
+    command = "python evlp.py bench" + (" --quick" if quick_mode else "") + (f" --name {name}" if name != "default" else "")
+    res = {"command": command, "threads": 2, "machine": machine()}
     weights, tok, sem = None, Tokenizer(cfg).eval(), SemanticEncoder(cfg).eval()
     ck = os.path.join("runs", cfg.name, "planner_rsft.pt")
     if os.path.exists(ck) and not quick_mode:   # trained weights when the default pipeline has run
@@ -1753,7 +1756,7 @@ def main(argv=None):
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {f.default})".replace("%", "%%"))
     args = ap.parse_args(argv)
     if args.command == "bench":
-        return bench(args.quick)
+        return bench(args.quick, name=args.name or "default")
     if args.command == "soak":
         return tables.soak()
     if args.command == "compressibility":
