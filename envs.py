@@ -62,6 +62,7 @@ N_SLOTS = 6
 SLOTS = {f"slot {k + 1}": (0.05 + 0.15 * k, 0.82, 0.2 + 0.15 * k, 0.97) for k in range(N_SLOTS)}
 BLANK = {"blank space": (0.6, 0.04, 0.96, 0.36)}
 PARK_ORDER = ("center", "top side", "right side", "left side", "bottom side") + CORNERS
+_FIXED_SIDE = {"letter": TILE, "bowl": 2 * BOWL_R, "zone": ZONE}   # every side but a block's
 
 # ----------------------------------------------------------------------------- letters
 
@@ -165,8 +166,8 @@ class Obj:
     container: Optional[int] = None  # index of the bowl this one sits in
 
     @property
-    def side(self):
-        return {"block": SIZES.get(self.size), "letter": TILE, "bowl": 2 * BOWL_R, "zone": ZONE}[self.kind]
+    def side(self):   # the physics loop reads it ~70 times per step: no dict built per call
+        return SIZES.get(self.size) if self.kind == "block" else _FIXED_SIDE[self.kind]
 
     @property
     def name(self):
@@ -539,11 +540,11 @@ class BlockWorldEnv(gym.Env):
         before = self.progress()
         error = self.move(a[:2], a[2:])
         self.steps += 1
-        success = self.is_success()
         info = self._info()
         if error:
             info["error"] = error
-        return self._obs(), self.progress() - before, success, self.steps >= self.max_steps and not success, info
+        success = info["success"]
+        return self._obs(), info["progress"] - before, success, self.steps >= self.max_steps and not success, info
 
     def render(self):
         return render(self.objects, self.image_size, self.task.markings)
