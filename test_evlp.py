@@ -468,6 +468,25 @@ def test_locality_prior_biases_each_query_toward_its_own_x_t_token_and_learns(pa
     assert model.locality.grad.abs().sum() > 0, "the bias is a learnable parameter of every layer and head"
 
 
+def test_attention_probe_reads_uniform_attention_as_uniform_and_a_huge_locality_bias_as_copying(parts):
+    """experiments/pretrain_signal.py's probe recomputes each layer's attention from the model's own inputs and
+    mask: with queries and keys zeroed every query spreads evenly over the keys it sees, and a bias of 30 toward
+    x_t's token at its own position puts all of its weight there."""
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from pretrain_signal import own_position_attention
+    cfg, D, tok, sem = parts
+    b = evlp.batch_of(D, torch.arange(4))
+    flat = evlp.EVLP(cfg, tok, sem)
+    for blk in flat.blocks:   # q and k are the first 2 d rows of the fused projection
+        blk.attn.qkv.weight.data[:2 * cfg.d_model] = 0
+        blk.attn.qkv.bias.data[:2 * cfg.d_model] = 0
+    out = own_position_attention(flat, b, cfg)
+    assert out["own_position"] == pytest.approx([out["uniform"]] * cfg.n_layer) and out["uniform"] < 0.05
+    biased = evlp.replace(cfg, query_locality=30.0)
+    out = own_position_attention(evlp.EVLP(biased, tok, sem), b, biased)
+    assert min(out["own_position"]) > 0.99 and out["own_is_top"] == [1.0] * cfg.n_layer
+    assert out["locality_bias"] == [30.0] * cfg.n_layer
+
 def test_image_logprob_equals_naive_loop():
     torch.manual_seed(0)
     logits = torch.randn(2, 5, 3, 7)
