@@ -1562,17 +1562,25 @@ def print_sr_table(metrics):
 
 
 def _time(fn, repeat=3):
-    fn()
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - t0)
+    """Best of `repeat` timed calls after one warm-up call (the minimum: a shared VM only ever adds time)."""
+    return _time_rounds({"t": fn}, repeat)["t"]
+
+
+def _time_rounds(fns, repeat=3):
+    """Best time of each fn over `repeat` rounds that call every fn once, after a warm-up round. Interleaved,
+    so that ratios between the fns compare the same minutes of a VM whose speed drifts (1.6x within minutes)."""
+    best = dict.fromkeys(fns, float("inf"))
+    for r in range(repeat + 1):
+        for name, fn in fns.items():
+            t0 = time.perf_counter()
+            fn()
+            if r > 0:
+                best[name] = min(best[name], time.perf_counter() - t0)
     return best
 
 
 @torch.no_grad()
-def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False):
+def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False, repeat=5):
     """Seconds to produce K decoded subgoal images for one observation, one-pass vs AR, SAME weights. AR draws
     the K images as one batch of K sequences; with sequential_ar also as K single-image passes."""
     one = EVLP(replace(cfg, ar=False), tok, sem).eval()
@@ -1582,23 +1590,17 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=Fal
     ar.load_state_dict(one.state_dict(), strict=False)   # AR adds only its input embeddings
     x = torch.rand(1, 3, cfg.image_size, cfg.image_size)
     instr = _encode_texts(["stack all the blocks"], L_INSTR)
-    out = {}
-    for name, m in (("onepass", one), ("ar", ar)):
-        for k in k_list:
-            def run():
-                _, ids = m.plan(x, instr, k=k, greedy=False, text=False)
-                tok.decode(targets_to_ids(ids[0], cfg))
-            out[f"{name}_{k}_s"] = _time(run, repeat=3 if name == "onepass" else 1)
+    decode = lambda ids: tok.decode(targets_to_ids(ids[0], cfg))
+    runs = {f"{name}_{k}_s": (lambda m=m, k=k: decode(m.plan(x, instr, k=k, greedy=False, text=False)[1]))
+            for name, m in (("onepass", one), ("ar", ar)) for k in k_list}
     for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
         ids = one.plan(x, instr, k=k, greedy=False, text=False)[1]
-        out[f"decode_{k}_s"] = _time(lambda: tok.decode(targets_to_ids(ids[0], cfg)), repeat=3)
+        runs[f"decode_{k}_s"] = lambda ids=ids: decode(ids)
     if sequential_ar:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
         k = max(k_list)
-        def run_seq():
-            ids = torch.cat([ar.plan(x, instr, k=1, greedy=False, text=False)[1] for _ in range(k)], 1)
-            tok.decode(targets_to_ids(ids[0], cfg))
-        out[f"ar_sequential_{k}_s"] = _time(run_seq, repeat=1)
-    return out
+        runs[f"ar_sequential_{k}_s"] = lambda k=k: decode(torch.cat([ar.plan(x, instr, k=1, greedy=False, text=False)[1]
+                                                                     for _ in range(k)], 1))
+    return _time_rounds(runs, repeat)
 
 
 def machine():
@@ -1651,10 +1653,7 @@ def bench(quick_mode=False, out_path=None, name="default"):
     d = envs.collect(["move-all-to-area"], 4, seed=0)
     trip = [(d["x_t"][i], d["x_next"][(i + 1) % len(d["x_t"])], d["x_next"][i]) for i in range(len(d["x_t"]))]
     n = 200
-    t0 = time.perf_counter()
-    for i in range(n):
-        dynamic_reward(*trip[i % len(trip)])
-    res["reward_ms"] = (time.perf_counter() - t0) / n * 1000
+    res["reward_ms"] = _time(lambda: [dynamic_reward(*trip[i % len(trip)]) for i in range(n)]) / n * 1000
     res.update({f"env_{k}": v for k, v in envs.bench(1.0 if quick_mode else 2.0).items()})
     # training throughput of every stage (samples/s)
     D = to_tensors(envs.collect(list(envs.TASKS), 2, seed=0))

@@ -443,6 +443,9 @@ def test_sampling_times_reports_batched_and_sequential_ar(parts):
     t = evlp.sampling_times(cfg, tok, sem, (1, 2), sequential_ar=True)
     keys = {"onepass_1_s", "onepass_2_s", "ar_1_s", "ar_2_s", "decode_1_s", "decode_2_s", "ar_sequential_2_s"}
     assert set(t) == keys and all(v > 0 for v in t.values())
+    calls = []   # the timings interleave: every round calls each fn once, so a drifting VM slows all of them alike
+    best = evlp._time_rounds({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, repeat=3)
+    assert calls == ["a", "b"] * 4 and set(best) == {"a", "b"}
 
 
 @pytest.mark.parametrize("flags", [{}, {"query_from_image": True}, {"query_locality": 3.0}])
