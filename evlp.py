@@ -1642,7 +1642,7 @@ def bench(quick_mode=False, out_path=None, name="default"):
     res["ar_sequential_over_onepass_8"] = res["ar_sequential_8_s"] / res["onepass_8_s"]
     # scaling with K (one-pass; AR at K = 1, 8 above) and with N (group size changes the positions)
     ks = (1, 4, 16, 64) if not quick_mode else (1, 8)
-    kt = sampling_times(cfg, tok, sem, ks)
+    kt = sampling_times(cfg, tok, sem, ks, weights)
     res["scaling_k"] = {k: {"onepass_s": kt[f"onepass_{k}_s"], "ar_s": kt[f"ar_{k}_s"]} for k in ks}
     res["scaling_n"] = {}
     for g in ((4, 2, 1) if not quick_mode else (4, 2)):

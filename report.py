@@ -153,6 +153,13 @@ PIPELINE_AMD24 = ("Today's default config at seed 0 on the AMD EPYC machine (ses
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
+BENCH_AMD = ("`python evlp.py bench` on session 24's default run on the AMD EPYC (AVX2), with the sampling times "
+             "interleaved (since session 26 each of 5 rounds times one-pass, AR and decoding once and the best of each "
+             "is kept; the README's Intel file timed them one after another, 3 calls each, AR once). Four runs in a row "
+             "gave AR / one-pass at K = 8 of 15.8x / 15.2x / 15.0x / 14.9x and one-pass 8/1 1.15 / 1.16 / 1.14 / 1.05x; "
+             "before the interleaving, six runs on this VM spread 12.4-22.8x, because its speed drifts ~1.6x within "
+             "minutes. This file is the fourth, the first whose K sweep also uses the trained weights. The sweeps are "
+             "separate calls, minutes apart: K = 1 at N = 64 reads 9.0x, 7.3x and 10.9x in its three places.")
 PIPELINE_LOC6 = ("Today's default with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
                  "below, started at 6), seed 0, AMD EPYC (session 25); its collect, tokenizer and semantic stages copied "
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
@@ -546,7 +553,7 @@ def last_stage_lr():
     return out
 
 
-def bench(r):
+def bench(r, name="bench.json", title="Sampling efficiency and throughput", intro=""):
     k, n = r["scaling_k"], r["scaling_n"]
     ratio_8 = f"{r['ar_over_onepass_8']:.1f}x (target >= 20) with the K sequences batched"
     if "ar_sequential_8_s" in r:
@@ -554,7 +561,8 @@ def bench(r):
     if "decode_8_s" in r:
         ratio_8 += (f"; both include decoding the 8 images ({r['decode_8_s'] * 1000:.1f} ms), without which it is "
                     f"{r['ar_over_onepass_8_before_decoding']:.1f}x")
-    return [f"### Sampling efficiency and throughput: `{r['command']}` (`results/bench.json`, `results/bench.png`)",
+    return [f"### {title}: `{r['command']}` (`results/{name}`, `results/{name.replace('.json', '.png')}`)",
+            *([intro] if intro else []),
             f"Measured on {machine(r)}, weights {r.get('weights', 'untrained')}, N = {r['n_tokens']} image positions.", "",
             header("seconds for", "1 subgoal image", "8 subgoal images"),
             row("one-pass head", f(r["onepass_1_s"], 4), f(r["onepass_8_s"], 4)),
@@ -670,6 +678,8 @@ def report():
                        "pipeline_loc6_amd25.json"),
                section(lambda r: pipeline(r, "pipeline_lr1e3_amd25.json", "Half the planner's peak LR at batch 12", PIPELINE_LR1E3),
                        "pipeline_lr1e3_amd25.json"),
+               section(lambda r: bench(r, "bench_default_amd24.json", "Sampling cost on the AMD machine", BENCH_AMD),
+                       "bench_default_amd24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
