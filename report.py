@@ -553,6 +553,29 @@ def last_stage_lr():
     return out
 
 
+def lr_seeds():
+    """Batch 12 at the default peak LR 2e-3 and at 1e-3, seed for seed on the AMD machine."""
+    runs = {n: load(f"pipeline_{n}.json") for n in ("default_amd24", "lr1e3_amd25", "default_s1_amd26", "lr1e3_s1_amd26")}
+    if any(r is None for r in runs.values()):
+        return []
+    out = ["### The planner's peak LR at batch 12, two seeds (`results/pipeline_{default_amd24,lr1e3_amd25,default_s1_amd26,lr1e3_s1_amd26}.json`)",
+           "`python evlp.py --name default_s1_amd26 --seed 1` and `python evlp.py --name lr1e3_s1_amd26 --seed 1 --lr 1e-3` "
+           "(the second on the first's demos, tokenizer and semantic encoder, copied into its run directory, as lr1e3_amd25 "
+           "used default_amd24's at seed 0), all four on the AMD EPYC. The seed-1 runs' stage seconds are not a "
+           "measurement: they were paused while other commands ran.", "",
+           header("run", "seed", "peak LR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid", "closed-loop SR",
+                  *FAMILIES)]
+    by_lr = {}
+    for n, r in runs.items():
+        c, st, ev = r["config"], r["stages"], r["eval"]
+        by_lr.setdefault(c["lr"], []).append(ev["sr_mean"])
+        out.append(row(n, c["seed"], c["lr"], f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
+                       f(st["planner_rsft"]["subgoal_psnr"], 2), f(ev["valid"]), f(ev["sr_mean"]),
+                       *(f(ev["sr_family"][x], 2) for x in FAMILIES)))
+    out += ["", "Mean SR over the two seeds: " + ", ".join(f"peak LR {lr}: {statistics.mean(v):.3f}" for lr, v in by_lr.items()) + "."]
+    return out
+
+
 def bench(r, name="bench.json", title="Sampling efficiency and throughput", intro=""):
     k, n = r["scaling_k"], r["scaling_n"]
     ratio_8 = f"{r['ar_over_onepass_8']:.1f}x (target >= 20) with the K sequences batched"
@@ -678,6 +701,7 @@ def report():
                        "pipeline_loc6_amd25.json"),
                section(lambda r: pipeline(r, "pipeline_lr1e3_amd25.json", "Half the planner's peak LR at batch 12", PIPELINE_LR1E3),
                        "pipeline_lr1e3_amd25.json"),
+               lr_seeds(),
                section(lambda r: bench(r, "bench_default_amd24.json", "Sampling cost on the AMD machine", BENCH_AMD),
                        "bench_default_amd24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
