@@ -1629,7 +1629,7 @@ def bench(quick_mode=False, out_path=None, name="default"):
     res = {"command": command, "threads": 2, "machine": machine()}
     weights, tok, sem = None, Tokenizer(cfg).eval(), SemanticEncoder(cfg).eval()
     ck = os.path.join("runs", cfg.name, "planner_rsft.pt")
-    if os.path.exists(ck) and not quick_mode:   # trained weights when the default pipeline has run
+    if os.path.exists(ck) and not quick_mode:   # trained weights once that run has finished RSFT (else untrained)
         load_ckpt(os.path.join("runs", cfg.name, "tokenizer.pt"), {"tokenizer": tok}, cfg, "tokenizer")
         load_ckpt(os.path.join("runs", cfg.name, "semantic.pt"), {"semantic": sem}, cfg, "semantic")
         w = torch.load(ck, map_location="cpu", weights_only=True)["state"]["planner"]
