@@ -383,7 +383,7 @@ def test_encoder_width_is_its_own_field_the_spatial_encoder_follows_it_and_0_is_
 
 
 def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes():
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from tokenizer_budget import partition_bound
     cfg = evlp.Config()
     frames = np.random.default_rng(0).integers(0, 2, (2, 64, 64, 3)).astype(np.uint8) * 255
@@ -471,11 +471,11 @@ def test_locality_prior_biases_each_query_toward_its_own_x_t_token_and_learns(pa
     assert model.locality.grad.abs().sum() > 0, "the bias is a learnable parameter of every layer and head"
 
 
-def test_attention_probe_reads_uniform_attention_as_uniform_and_a_huge_locality_bias_as_copying(parts):
+def test_attention_probe_reads_uniform_attention_as_uniform_and_a_huge_locality_bias_as_copying(parts, monkeypatch):
     """experiments/pretrain_signal.py's probe recomputes each layer's attention from the model's own inputs and
     mask: with queries and keys zeroed every query spreads evenly over the keys it sees, and a bias of 30 toward
     x_t's token at its own position puts all of its weight there."""
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from pretrain_signal import own_position_attention
     cfg, D, tok, sem = parts
     b = evlp.batch_of(D, torch.arange(4))
