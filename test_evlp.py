@@ -382,7 +382,7 @@ def test_encoder_width_is_its_own_field_the_spatial_encoder_follows_it_and_0_is_
     assert evlp.EVLP(wide_cfg, wide, sem).vision(x).shape == (2, cfg.n_pos, cfg.d_model)
 
 
-def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes():
+def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes(monkeypatch):
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from tokenizer_budget import partition_bound
     cfg = evlp.Config()
