@@ -136,6 +136,11 @@ def quick(cfg):
                    policy_steps=40, eval_episodes=2, batch=16, samples=4)
 
 
+def toy_widths(cfg):
+    """Toy model widths for smoke runs whose numbers mean nothing (the tests, the notebooks under CI)."""
+    return replace(cfg, d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8, policy_width=8)
+
+
 def set_seed(seed):
     torch.manual_seed(seed)
     np.random.seed(seed)
@@ -1530,8 +1535,7 @@ def notebook_config(quick_mode=False):
     run that the first notebook to need a stage trains (the next ones load it); for CI, --quick budgets at toy
     widths (a smoke run of every cell: its numbers mean nothing)."""
     if quick_mode:
-        return replace(quick(Config()), name="nb_quick", d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8,
-                       policy_width=8)
+        return replace(toy_widths(quick(Config())), name="nb_quick")
     done = os.path.join("runs", "default", "metrics.json")
     if os.path.exists(done) and "eval" in json.load(open(done)):
         return Config()

@@ -159,7 +159,7 @@ BENCH_AMD = ("`python evlp.py bench` on session 24's default run on the AMD EPYC
              "gave AR / one-pass at K = 8 of 15.8x / 15.2x / 15.0x / 14.9x and one-pass 8/1 1.15 / 1.16 / 1.14 / 1.05x; "
              "before the interleaving, six runs on this VM spread 12.4-22.8x, because its speed drifts ~1.6x within "
              "minutes. This file is the fourth, the first whose K sweep also uses the trained weights. The sweeps are "
-             "separate calls, minutes apart: K = 1 at N = 64 reads 9.0x, 7.3x and 10.9x in its three places.")
+             "separate calls, minutes apart, so K = 1 at N = 64 reads differently in the table and in each sweep.")
 PIPELINE_LOC6 = ("Today's default with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
                  "below, started at 6), seed 0, AMD EPYC (session 25); its collect, tokenizer and semantic stages copied "
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "

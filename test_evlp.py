@@ -335,8 +335,7 @@ import evlp  # noqa: E402
 import tables  # noqa: E402
 
 def tiny_cfg(**kw):
-    base = evlp.replace(evlp.quick(evlp.Config()), d_model=32, n_layer=2, n_head=2, tok_width=16, sem_dim=8,
-                        policy_width=8, batch=4, samples=8)
+    base = evlp.replace(evlp.toy_widths(evlp.quick(evlp.Config())), batch=4, samples=8)
     return evlp.replace(base, **kw)
 
 
