@@ -1583,9 +1583,8 @@ def _time_rounds(fns, repeat=3):
     return best
 
 
-@torch.no_grad()
-def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False, repeat=5):
-    """Seconds to produce K decoded subgoal images for one observation, one-pass vs AR, SAME weights. AR draws
+def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_ar=False, tag=""):
+    """{name + tag: fn} producing K decoded subgoal images for one observation, one-pass vs AR, SAME weights. AR draws
     the K images as one batch of K sequences; with sequential_ar also as K single-image passes."""
     one = EVLP(replace(cfg, ar=False), tok, sem).eval()
     ar = EVLP(replace(cfg, ar=True), tok, sem).eval()
@@ -1595,16 +1594,21 @@ def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=Fal
     x = torch.rand(1, 3, cfg.image_size, cfg.image_size)
     instr = _encode_texts(["stack all the blocks"], L_INSTR)
     decode = lambda ids: tok.decode(targets_to_ids(ids[0], cfg))
-    runs = {f"{name}_{k}_s": (lambda m=m, k=k: decode(m.plan(x, instr, k=k, greedy=False, text=False)[1]))
-            for name, m in (("onepass", one), ("ar", ar)) for k in k_list}
+    sample = lambda m, k: m.plan(x, instr, k=k, greedy=False, text=False)[1]
+    runs = {f"{name}_{k}_s{tag}": (lambda m=m, k=k: decode(sample(m, k))) for name, m in (("onepass", one), ("ar", ar))
+            for k in k_list}
     for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
-        ids = one.plan(x, instr, k=k, greedy=False, text=False)[1]
-        runs[f"decode_{k}_s"] = lambda ids=ids: decode(ids)
+        runs[f"decode_{k}_s{tag}"] = lambda ids=sample(one, k): decode(ids)
     if sequential_ar:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
         k = max(k_list)
-        runs[f"ar_sequential_{k}_s"] = lambda k=k: decode(torch.cat([ar.plan(x, instr, k=1, greedy=False, text=False)[1]
-                                                                     for _ in range(k)], 1))
-    return _time_rounds(runs, repeat)
+        runs[f"ar_sequential_{k}_s{tag}"] = lambda k=k: decode(torch.cat([sample(ar, 1) for _ in range(k)], 1))
+    return runs
+
+
+@torch.no_grad()
+def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False, repeat=5):
+    """Seconds to produce K decoded subgoal images (one-pass, AR, decoding alone), timed in interleaved rounds."""
+    return _time_rounds(_sampling_runs(cfg, tok, sem, k_list, weights, sequential_ar), repeat)
 
 
 def machine():
@@ -1639,20 +1643,23 @@ def bench(quick_mode=False, out_path=None, name="default"):
         w = torch.load(ck, map_location="cpu", weights_only=True)["state"]["planner"]
         weights, res["weights"] = w, ck
     res["n_tokens"] = cfg.n_pos
-    res.update(sampling_times(cfg, tok, sem, (1, 8), weights, sequential_ar=True))
+    # every sampling time in one set of interleaved rounds, so that no two of them come from different minutes of the
+    # VM: K = 1, 8 at N = 64 (the table), the K sweep at N = 64, the N sweep at K = 1 (other group sizes: untrained)
+    ks, groups = ((1, 4, 8, 16, 64), (4, 1)) if not quick_mode else ((1, 8), (4,))
+    table = _sampling_runs(cfg, tok, sem, (1, 8), weights, sequential_ar=True)
+    runs = {**table, **_sampling_runs(cfg, tok, sem, [k for k in ks if k not in (1, 8)], weights)}
+    for g in groups:
+        runs.update(_sampling_runs(replace(cfg, group=g), tok, sem, (1,), tag=f"@{g}"))
+    t = _time_rounds(runs, 5)
+    res.update({k: t[k] for k in table})
     res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
     res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]
     res["ar_over_onepass_8_before_decoding"] = (res["ar_8_s"] - res["decode_8_s"]) / (res["onepass_8_s"] - res["decode_8_s"])
     res["ar_sequential_over_onepass_8"] = res["ar_sequential_8_s"] / res["onepass_8_s"]
-    # scaling with K (one-pass; AR at K = 1, 8 above) and with N (group size changes the positions)
-    ks = (1, 4, 16, 64) if not quick_mode else (1, 8)
-    kt = sampling_times(cfg, tok, sem, ks, weights)
-    res["scaling_k"] = {k: {"onepass_s": kt[f"onepass_{k}_s"], "ar_s": kt[f"ar_{k}_s"]} for k in ks}
-    res["scaling_n"] = {}
-    for g in ((4, 2, 1) if not quick_mode else (4, 2)):
-        c = replace(cfg, group=g)
-        t = sampling_times(c, tok, sem, (1,))
-        res["scaling_n"][c.n_pos] = {"onepass_s": t["onepass_1_s"], "ar_s": t["ar_1_s"]}
+    res["scaling_k"] = {k: {f"{m}_s": t[f"{m}_{k}_s"] for m in ("onepass", "ar", "decode")} for k in ks}
+    tags = sorted([(g, f"@{g}") for g in groups] + [(cfg.group, "")], reverse=True)   # N ascending
+    res["scaling_n"] = {replace(cfg, group=g).n_pos: {f"{m}_s": t[f"{m}_1_s{tag}"] for m in ("onepass", "ar", "decode")}
+                        for g, tag in tags}
     # the reward and the world
     d = envs.collect(["move-all-to-area"], 4, seed=0)
     trip = [(d["x_t"][i], d["x_next"][(i + 1) % len(d["x_t"])], d["x_next"][i]) for i in range(len(d["x_t"]))]
