@@ -1650,7 +1650,7 @@ def bench(quick_mode=False, out_path=None, name="default"):
     runs = {**table, **_sampling_runs(cfg, tok, sem, [k for k in ks if k not in (1, 8)], weights)}
     for g in groups:
         runs.update(_sampling_runs(replace(cfg, group=g), tok, sem, (1,), tag=f"@{g}"))
-    t = _time_rounds(runs, 5)
+    t = _time_rounds(runs, 2 if quick_mode else 5)
     res.update({k: t[k] for k in table})
     res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
     res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]

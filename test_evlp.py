@@ -447,6 +447,16 @@ def test_sampling_times_reports_batched_and_sequential_ar(parts):
     assert calls == ["a", "b"] * 4 and set(best) == {"a", "b"}
 
 
+def test_bench_quick_writes_every_ratio_from_one_set_of_timings(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)   # no runs/ here: untrained weights (the timings do not depend on them)
+    res = evlp.bench(quick_mode=True, out_path=str(tmp_path / "bench.json"))
+    assert json.load(open(tmp_path / "bench.json")) == json.loads(json.dumps(res)) and (tmp_path / "bench.png").exists()
+    assert res["scaling_k"][1]["onepass_s"] == res["onepass_1_s"] == res["scaling_n"][64]["onepass_s"]
+    assert res["scaling_k"][8]["ar_s"] == res["ar_8_s"] and list(res["scaling_n"]) == [16, 64]
+    assert res["ar_over_onepass_8"] == res["ar_8_s"] / res["onepass_8_s"] and "weights" not in res
+    assert all(v > 0 for v in res["train_samples_per_s"].values()) and res["reward_ms"] > 0
+
+
 @pytest.mark.parametrize("flags", [{}, {"query_from_image": True}, {"query_locality": 3.0}])
 def test_plan_matches_teacher_forced_forward_one_pass(parts, flags):
     cfg, D, tok, sem = parts
