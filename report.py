@@ -153,13 +153,16 @@ PIPELINE_AMD24 = ("Today's default config at seed 0 on the AMD EPYC machine (ses
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
-BENCH_AMD = ("`python evlp.py bench` on session 24's default run on the AMD EPYC (AVX2), with the sampling times "
-             "interleaved (since session 26 each of 5 rounds times one-pass, AR and decoding once and the best of each "
-             "is kept; the README's Intel file timed them one after another, 3 calls each, AR once). Four runs in a row "
-             "gave AR / one-pass at K = 8 of 15.8x / 15.2x / 15.0x / 14.9x and one-pass 8/1 1.15 / 1.16 / 1.14 / 1.05x; "
-             "before the interleaving, six runs on this VM spread 12.4-22.8x, because its speed drifts ~1.6x within "
-             "minutes. This file is the fourth, the first whose K sweep also uses the trained weights. The sweeps are "
-             "separate calls, minutes apart, so K = 1 at N = 64 reads differently in the table and in each sweep.")
+BENCH = "bench_default_amd24.json"   # the bench the targets and README read: the AMD default run's weights
+BENCH_AMD = ("Session 24's default run (`python evlp.py --name default_amd24`) on the AMD EPYC (AVX2). Since session 27 "
+             "every sampling time in the file (this table, the K sweep, the N sweep) comes from one set of interleaved "
+             "rounds: after a warm-up round, each of 5 rounds calls every variant once and the best of each is kept, so "
+             "no ratio compares two different minutes of a VM whose speed drifts ~1.6x within minutes (timed one after "
+             "another, six runs on this VM spread 12.4-22.8x at K = 8). The N sweep's other group sizes run with "
+             "untrained weights of their shape (the cost does not depend on the weights).")
+BENCH_INTEL = ("Session 14's `python evlp.py bench` on the Intel Xeon (AVX-512), the README's bench until session 27, timed "
+               "with the old protocol: each variant in its own calls (best of 3, AR once), the sweeps in separate calls "
+               "minutes apart. The Intel machine has not been lent since, so it has not been timed again.")
 PIPELINE_LOC6 = ("Today's default with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
                  "below, started at 6), seed 0, AMD EPYC (session 25); its collect, tokenizer and semantic stages copied "
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
@@ -620,7 +623,7 @@ def best_tokenizers():
 
 def targets():
     """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
-    p, b, t1 = load("pipeline_default.json"), load("bench.json"), load("table1_b12.json")   # table1_b12: the default's schedule
+    p, b, t1 = load("pipeline_default.json"), load(BENCH), load("table1_b12.json")   # table1_b12: the default's schedule
     if p is None or b is None:
         return []
     ok = lambda c: "yes" if c else "**no**"
@@ -663,16 +666,16 @@ def targets():
             f"{f(lp['fdm_psnr'], 2)} vs {f(lp['copy_xt_psnr'], 2)} dB (after RSFT {f(loc['stages']['planner_rsft']['fdm_psnr'], 2)})",
             ok(lp["fdm_psnr"] > lp["copy_xt_psnr"]), "pipeline_loc6_amd25.json")]
           if loc else []),
-        ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), "bench.json"),
+        ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), BENCH),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
-         f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), "bench.json"),
+         f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), BENCH),
         *([("... AR drawing the 8 one after another, as table 6 does (42.64 s = 8 x 5.33 s)", ">= 20x",
-            f"{b['ar_sequential_over_onepass_8']:.1f}x", ok(b["ar_sequential_over_onepass_8"] >= 20), "bench.json")]
+            f"{b['ar_sequential_over_onepass_8']:.1f}x", ok(b["ar_sequential_over_onepass_8"] >= 20), BENCH)]
           if "ar_sequential_over_onepass_8" in b else []),
-        ("AR / one-pass grows with N", "growing", ", ".join(f"N={n}: {v:.1f}x" for n, v in sorted(n_ar.items())), ok(growing), "bench.json"),
-        ("world steps/s with rendering", ">= 1000", f"{b['env_env_steps_per_s']:.0f}", ok(b["env_env_steps_per_s"] >= 1000), "bench.json"),
-        ("demo collection, episodes/s", ">= 50", f"{b['env_collect_episodes_per_s']:.0f}", ok(b["env_collect_episodes_per_s"] >= 50), "bench.json"),
-        ("dynamic reward per triple", "<= 1 ms", f"{b['reward_ms']:.2f} ms", ok(b["reward_ms"] <= 1), "bench.json")]
+        ("AR / one-pass grows with N", "growing", ", ".join(f"N={n}: {v:.1f}x" for n, v in sorted(n_ar.items())), ok(growing), BENCH),
+        ("world steps/s with rendering", ">= 1000", f"{b['env_env_steps_per_s']:.0f}", ok(b["env_env_steps_per_s"] >= 1000), BENCH),
+        ("demo collection, episodes/s", ">= 50", f"{b['env_collect_episodes_per_s']:.0f}", ok(b["env_collect_episodes_per_s"] >= 50), BENCH),
+        ("dynamic reward per triple", "<= 1 ms", f"{b['reward_ms']:.2f} ms", ok(b["reward_ms"] <= 1), BENCH)]
     where = machine(p) if machine(p) == machine(b) else f"{machine(p)} for the pipeline, {machine(b)} for the bench"
     return ["### Targets at a glance", f"Each measured value is read from the results file named beside it (timings: {where}).", "",
             header("target", "wanted", "measured", "met", "file"), *[row(*r) for r in rows]]
@@ -692,7 +695,7 @@ def report():
              section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
              section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
              section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
-             section(bench, "bench.json")]
+             section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
                section(lambda r: pipeline(r, "pipeline_default_amd24.json", "Today's default on the AMD machine", PIPELINE_AMD24),
@@ -702,8 +705,8 @@ def report():
                section(lambda r: pipeline(r, "pipeline_lr1e3_amd25.json", "Half the planner's peak LR at batch 12", PIPELINE_LR1E3),
                        "pipeline_lr1e3_amd25.json"),
                lr_seeds(),
-               section(lambda r: bench(r, "bench_default_amd24.json", "Sampling cost on the AMD machine", BENCH_AMD),
-                       "bench_default_amd24.json"),
+               section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
+                                       BENCH_INTEL), "bench.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
