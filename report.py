@@ -556,26 +556,33 @@ def last_stage_lr():
     return out
 
 
+LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
+
+
 def lr_seeds():
-    """Batch 12 at the default peak LR 2e-3 and at 1e-3, seed for seed on the AMD machine."""
-    runs = {n: load(f"pipeline_{n}.json") for n in ("default_amd24", "lr1e3_amd25", "default_s1_amd26", "lr1e3_s1_amd26")}
-    if any(r is None for r in runs.values()):
+    """Batch 12 at the default peak LR 2e-3 and at 1e-3, seed for seed on the AMD machine (the seed pairs that finished)."""
+    pairs = [(load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json"), a, b) for a, b in LR_PAIRS]
+    pairs = [p for p in pairs if p[0] is not None and p[1] is not None]
+    if len(pairs) < 2:
         return []
-    out = ["### The planner's peak LR at batch 12, two seeds (`results/pipeline_{default_amd24,lr1e3_amd25,default_s1_amd26,lr1e3_s1_amd26}.json`)",
-           "`python evlp.py --name default_s1_amd26 --seed 1` and `python evlp.py --name lr1e3_s1_amd26 --seed 1 --lr 1e-3` "
-           "(the second on the first's demos, tokenizer and semantic encoder, copied into its run directory, as lr1e3_amd25 "
-           "used default_amd24's at seed 0), all four on the AMD EPYC. The seed-1 runs' stage seconds are not a "
-           "measurement: they were paused while other commands ran.", "",
+    names = [n for p in pairs for n in p[2:]]
+    words = {2: "two", 3: "three"}.get(len(pairs), str(len(pairs)))
+    out = [f"### The planner's peak LR at batch 12, {words} seeds (`results/pipeline_{{{','.join(names)}}}.json`)",
+           "`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
+           f"for S = {', '.join(str(p[0]['config']['seed']) for p in pairs[1:])} (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
+           "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
+           "stage seconds are not a measurement: they were paused while other commands ran.", "",
            header("run", "seed", "peak LR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid", "closed-loop SR",
                   *FAMILIES)]
     by_lr = {}
-    for n, r in runs.items():
+    for r in (r for p in pairs for r in p[:2]):
         c, st, ev = r["config"], r["stages"], r["eval"]
         by_lr.setdefault(c["lr"], []).append(ev["sr_mean"])
-        out.append(row(n, c["seed"], c["lr"], f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
+        out.append(row(c["name"], c["seed"], c["lr"], f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
                        f(st["planner_rsft"]["subgoal_psnr"], 2), f(ev["valid"]), f(ev["sr_mean"]),
                        *(f(ev["sr_family"][x], 2) for x in FAMILIES)))
-    out += ["", "Mean SR over the two seeds: " + ", ".join(f"peak LR {lr}: {statistics.mean(v):.3f}" for lr, v in by_lr.items()) + "."]
+    out += ["", f"Mean SR over the {words} seeds: " + ", ".join(f"peak LR {lr}: {statistics.mean(v):.3f} +- "
+                                                             f"{statistics.pstdev(v):.3f}" for lr, v in by_lr.items()) + "."]
     return out
 
 
