@@ -105,6 +105,8 @@ class Config:
     query_locality: float = 0.0     # not in the paper: > 0 = initial learnable attention bias (per layer and head) from
                                     # each query to x_t's token at its own grid position (a locality prior)
     caption_weight: float = 0.0     # not in the paper: > 0 adds caption_loss (read the scene) to pretraining and SFT
+    copy_logit: float = 0.0         # not in the paper: > 0 = initial learnable logit bonus (per sub-id slot) on the sub-id
+                                    # x_t itself has at each position, read by a frozen copy of the tokenizer's encoder
     # low-level policy (App. E)
     policy: str = "multimodal"      # language | image | multimodal | instruction (end-to-end CLIPort)
     policy_steps: int = 1200        # policy training steps
@@ -470,6 +472,12 @@ class EVLP(nn.Module):
         self.ln_f = nn.LayerNorm(d)
         self.lm_head = nn.Linear(d, len(VOCAB), bias=False)
         self.img_head = nn.Linear(d, cfg.n_sub * n_cls)                  # one-pass image head
+        if cfg.copy_logit:   # a copy prior in the head: the image head predicts changes to x_t's own tokens
+            if cfg.ar:
+                raise ValueError("copy_logit is a one-pass head prior (EVLP-AR has no x_t ids at its steps)")
+            self.copy_encoder = nn.Sequential(copy.deepcopy(tokenizer.trunk), copy.deepcopy(tokenizer.to_bits))
+            self.copy_encoder.requires_grad_(False)
+            self.copy_gain = nn.Parameter(torch.full((cfg.n_sub,), float(cfg.copy_logit)))
         if cfg.ar:   # EVLP-AR reads the previous position's sub-ids back in
             self.sub_embed = nn.Embedding(cfg.n_sub * n_cls, d)
             self.img_bos = nn.Parameter(torch.randn(d) * 0.02)
@@ -534,8 +542,13 @@ class EVLP(nn.Module):
         own[rows, torch.arange(len(rows))] = 1.0
         return own
 
-    def image_logits(self, h):                   # (B, N, d) -> (B, N, n_sub, C)
-        return self.img_head(h).view(*h.shape[:2], self.cfg.n_sub, 2 ** self.cfg.head_bits)
+    def image_logits(self, h, x_t=None):         # (B, N, d) -> (B, N, n_sub, C)
+        logits = self.img_head(h).view(*h.shape[:2], self.cfg.n_sub, 2 ** self.cfg.head_bits)
+        if not self.cfg.copy_logit:
+            return logits
+        with torch.no_grad():   # x_t's own sub-ids (B, N, n_sub), as the frozen tokenizer codes them
+            own = ids_to_targets(bits_to_ids(self.copy_encoder(x_t * 2 - 1)), self.cfg)
+        return logits + self.copy_gain[:, None] * F.one_hot(own, logits.shape[-1])
 
     def forward(self, images, task, instr=None, act_in=None, image_targets=None, want_image=True):
         """Teacher-forced pass. Returns (action logits (B, L, V) or None, image logits or None)."""
@@ -547,7 +560,7 @@ class EVLP(nn.Module):
             valid = torch.cat([valid, torch.ones(q.shape[:2], dtype=torch.bool, device=q.device)], 1)
         h = self.run(x, kinds, valid)
         act = self.lm_head(h[:, n_ctx - act_in.shape[1]:n_ctx]) if act_in is not None else None
-        img = self.image_logits(h[:, n_ctx:]) if want_image else None
+        img = self.image_logits(h[:, n_ctx:], images[0]) if want_image else None
         return act, img
 
     # --- inference
@@ -584,7 +597,7 @@ class EVLP(nn.Module):
         q, qk = self._image_inputs(B, frame=frame)
         ones = torch.ones(q.shape[:2], dtype=torch.bool, device=dev)
         h = self.run(torch.cat([x0, q], 1), k0 + qk, torch.cat([v0, ones], 1), cache)
-        ids, _ = onepass_sample(self.image_logits(h[:, -self.cfg.n_pos:]), k, greedy)
+        ids, _ = onepass_sample(self.image_logits(h[:, -self.cfg.n_pos:], images), k, greedy)
         return act, ids
 
     def _ar_sample(self, x0, k0, v0, cache, B, k, greedy):
@@ -936,7 +949,7 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
     "semantic": ("image_size", "tok_down", "sem_dim"),
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
-                "use_spatial", "ar", "query_from_image", "query_locality"),
+                "use_spatial", "ar", "query_from_image", "query_locality", "copy_logit"),
     "policy": ("image_size", "policy_width"),
 }
 

@@ -457,7 +457,21 @@ def test_bench_quick_writes_every_ratio_from_one_set_of_timings(tmp_path, monkey
     assert all(v > 0 for v in res["train_samples_per_s"].values()) and res["reward_ms"] > 0
 
 
-@pytest.mark.parametrize("flags", [{}, {"query_from_image": True}, {"query_locality": 3.0}])
+def test_copy_logit_prior_starts_the_head_at_x_t_own_tokens_and_learns_its_gain(parts):
+    cfg, D, tok, sem = parts
+    model = evlp.EVLP(evlp.replace(cfg, copy_logit=50.0), tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(3))
+    _, ids = model.plan(b["x_t"], b["instr"], k=2, greedy=False, text=False)
+    own = evlp.ids_to_targets(tok.encode(b["x_t"]), cfg)
+    assert torch.equal(ids[:, 0], own) and torch.equal(ids[:, 1], own), "a huge gain must copy x_t's tokens"
+    loss, _ = evlp.sft_loss(model.train(), b)
+    loss.backward()
+    assert model.copy_gain.grad.abs().sum() > 0 and all(p.grad is None for p in model.copy_encoder.parameters())
+    with pytest.raises(ValueError, match="one-pass"):
+        evlp.EVLP(evlp.replace(cfg, copy_logit=1.0, ar=True), tok, sem)
+
+
+@pytest.mark.parametrize("flags", [{}, {"query_from_image": True}, {"query_locality": 3.0}, {"copy_logit": 4.0}])
 def test_plan_matches_teacher_forced_forward_one_pass(parts, flags):
     cfg, D, tok, sem = parts
     torch.manual_seed(3)
