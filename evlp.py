@@ -81,7 +81,7 @@ class Config:
     n_head: int = 4                 # attention heads
     grid_pos_init: float = 0.02     # init std of grid_pos, the positions image tokens and queries share (image features ~0.3)
     batch: int = 12                 # planner (and policy) batch size (24 until session 22: 12 doubles the updates)
-    lr: float = 2e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2)
+    lr: float = 1e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2); 2e-3 until session 27
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
     pretrain_steps: int = 800       # IDM + FDM joint pretraining steps (Sec. 2.2)
     sft_steps: int = 3600           # SFT steps (Eq. 3)

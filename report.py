@@ -121,8 +121,12 @@ def table1(r, name="table1.json", title="Table 1 analog", intro=""):
     return out + stale(r)
 
 
+LR2_AT = ("Trained at the default of its day, the planner's peak LR 2e-3 (the default until session 27, when three seed "
+          "pairs moved it to 1e-3: the LR table in RESULTS.md); at later commits add `--lr 2e-3` to the command to "
+          "reproduce it. ")
 TABLE1_B12 = ("The paper's table 1 systems on the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, 400 RSFT / "
-              "SFT-more and 1,200 policy steps; `BATCH12` in tables.py, the default since session 22 and the budget table's "
+              "SFT-more and 1,200 policy steps, at the peak LR 2e-3 of their day, which tables.py keeps for every table; "
+              "`BATCH12` in tables.py, the default since session 22 and the budget table's "
               "`batch12`: batch 24's samples in twice the updates, 3.3x its SR over three seeds at about its cost). evlp_rsft "
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
 TABLE1_B24 = ("The same six systems on the batch-24 schedule that was the default until session 22 (`BATCH24` in tables.py: "
@@ -571,7 +575,9 @@ def lr_seeds():
            "`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
            f"for S = {', '.join(str(p[0]['config']['seed']) for p in pairs[1:])} (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
            "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
-           "stage seconds are not a measurement: they were paused while other commands ran.", "",
+           "stage seconds are not a measurement: they were paused while other commands ran. The 2e-3 runs trained at "
+           "the default of their day; since session 27 (this table's third pair) the default is 1e-3, so at later "
+           "commits their commands need `--lr 2e-3`.", "",
            header("run", "seed", "peak LR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid", "closed-loop SR",
                   *FAMILIES)]
     by_lr = {}
@@ -643,13 +649,21 @@ def targets():
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
     quick, loc = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json")
+    today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # today's default config at seeds 0, 1, 2
+    today = [r for r in today if r is not None] if all(r is not None for r in today) else []
+    new = [r["eval"]["sr_mean"] for r in today]
+    low = min((statistics.mean(r["eval"]["sr_family"][x] for r in today) for x in FAMILIES), default=0)   # seed-mean
     lp = loc["stages"]["planner_pretrain"] if loc else None
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
-        ("EVLP RSFT closed-loop SR, default config", ">= 0.90 mean, every family >= 0.80", f"{ev['sr_mean']:.3f} (lowest family "
-         f"{min(ev['sr_family'].values()):.2f})", ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
+        ("EVLP RSFT closed-loop SR, the default until session 27 (peak LR 2e-3)", ">= 0.90 mean, every family >= 0.80",
+         f"{ev['sr_mean']:.3f} (lowest family {min(ev['sr_family'].values()):.2f})",
+         ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
+        *([("... today's default (peak LR 1e-3), three seeds on the AMD", "(same)", f"{statistics.mean(new):.3f} +- "
+            f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
+            "pipeline_lr1e3_{amd25,s1_amd26,s2_amd26}.json")] if new else []),
         *([("EVLP RSFT closed-loop SR, table 1's seeds (`python evlp.py table1_b12`)", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
             f"{t1['systems']['evlp_rsft']['mean']['std']:.3f} over {t1['systems']['evlp_rsft']['mean']['n_seeds']} seeds",
             ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1_b12.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
@@ -696,12 +710,13 @@ def report():
 
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
-    paper = [targets(), world(), section(pipeline, "pipeline_default.json"),
+    paper = [targets(), world(), section(lambda r: pipeline(r, intro=LR2_AT), "pipeline_default.json"),
              section(lambda r: table1(r, "table1_b12.json", "Table 1 analog", TABLE1_B12), "table1_b12.json"),
              section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
              section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
              section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
-             section(fig6, "fig6.json"), section(compressibility, "compressibility.json"),
+             section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
+             section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),

@@ -76,8 +76,8 @@ TABLES["table1_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["table1
 TABLES["ablations_b12"] = {system: {**BATCH12, **o} for system, o in TABLES["ablations"].items()}   # ... and table 3
 for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained before batch 12 became the default:
     TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
-for table in TABLES:   # every table trained its semantic encoders before their warmup became 10% (session 23)
-    TABLES[table] = {system: {"sem_warmup": 0.03, **o} for system, o in TABLES[table].items()}
+for table in TABLES:   # every table trained before the semantic warmup became 10% (session 23) and the planner's
+    TABLES[table] = {system: {"sem_warmup": 0.03, "lr": 2e-3, **o} for system, o in TABLES[table].items()}   # LR 1e-3 (27)
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
