@@ -189,6 +189,12 @@ PRETRAIN_LOCALITY = (" The same start as the section above (runs/default's token
                      "started at 3, 6 or 10, on each query's logit for x_t's token at its own grid position (e^6 = 403 against "
                      "the 143 other keys: ~74% of the attention at the start). The default row (no bias) is the first one "
                      "of the section above.")
+PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic encoder, session 24, AMD), 400 steps at the peak LR "
+                     "2e-3 of their day (at later commits add `lr=2e-3` to `--set`), with `copy_logit` (not in the paper, "
+                     "session 27): a learnable logit bonus, started at 4 or 8, on the sub-id x_t itself has at each position "
+                     "(read by a frozen copy of the tokenizer's encoder), so the head starts as a copy of x_t's tokens and "
+                     "only has to learn the changes. The default row (no prior) is the first one of \"What keeps the FDM "
+                     "from reading x_t?\" above. The second run's seconds include a 3-minute pause (`kill -STOP` while tests ran).")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
@@ -743,7 +749,9 @@ def report():
                section(lambda r: pretrain_signal(r, "pretrain_copy.json", "What keeps the FDM from reading x_t?", PRETRAIN_COPY),
                        "pretrain_copy.json"),
                section(lambda r: pretrain_signal(r, "pretrain_locality.json", "Does a locality prior let the FDM copy x_t?",
-                                                 PRETRAIN_LOCALITY), "pretrain_locality.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
+                                                 PRETRAIN_LOCALITY), "pretrain_locality.json"),
+               section(lambda r: pretrain_signal(r, "pretrain_copyhead.json", "Does a copy prior in the head let the FDM beat "
+                                                 "copying x_t?", PRETRAIN_COPYHEAD), "pretrain_copyhead.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
