@@ -152,7 +152,8 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
                  "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
-PIPELINE_AMD24 = ("Today's default config at seed 0 on the AMD EPYC machine (session 24): the same config and seed as the main "
+PIPELINE_AMD24 = ("The default config of session 24 (peak LR 2e-3, the default until session 27: at later commits add "
+                  "`--lr 2e-3`) at seed 0 on the AMD EPYC machine: the same config and seed as the main "
                   "job in README.md (Intel), other kernels and so other weights. Its collect, tokenizer and semantic stages "
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
@@ -167,12 +168,13 @@ BENCH_AMD = ("Session 24's default run (`python evlp.py --name default_amd24`) o
 BENCH_INTEL = ("Session 14's `python evlp.py bench` on the Intel Xeon (AVX-512), the README's bench until session 27, timed "
                "with the old protocol: each variant in its own calls (best of 3, AR once), the sweeps in separate calls "
                "minutes apart. The Intel machine has not been lent since, so it has not been timed again.")
-PIPELINE_LOC6 = ("Today's default with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
+PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr 2e-3`) with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
                  "below, started at 6), seed 0, AMD EPYC (session 25); its collect, tokenizer and semantic stages copied "
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
                  "rest trained by the command above. The stage seconds are not comparable with the section above: the "
                  "policy stage, which the flag does not touch, took 208 s against 156 s (the VM ran slower that hour). ")
-PIPELINE_LR1E3 = ("Today's default with the planner's peak LR halved (`--lr 1e-3`; at batch 24 it wrote better words and got a "
+PIPELINE_LR1E3 = ("Session 25's default with the planner's peak LR halved (`--lr 1e-3`, the default since session 27, so at "
+                  "later commits this is `python evlp.py`'s config at seed 0; at batch 24 it wrote better words and got a "
                   "higher SR at each of seeds 0, 1 and 2), seed 0, AMD EPYC (session 25), its collect, tokenizer and semantic "
                   "stages copied from runs/default_amd24 (SR 0.133) as in the section above. Stage seconds: the VM ran "
                   "~1.5x slower that hour (policy stage 231 s against 156 s). ")
@@ -570,7 +572,7 @@ LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd
 
 
 def lr_seeds():
-    """Batch 12 at the default peak LR 2e-3 and at 1e-3, seed for seed on the AMD machine (the seed pairs that finished)."""
+    """Batch 12 at peak LR 2e-3 (the default until session 27) and 1e-3, seed for seed on the AMD (the pairs that finished)."""
     pairs = [(load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json"), a, b) for a, b in LR_PAIRS]
     pairs = [p for p in pairs if p[0] is not None and p[1] is not None]
     if len(pairs) < 2:
@@ -656,7 +658,7 @@ def targets():
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
     quick, loc = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json")
     today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # today's default config at seeds 0, 1, 2
-    today = [r for r in today if r is not None] if all(r is not None for r in today) else []
+    today = today if all(today) else []
     new = [r["eval"]["sr_mean"] for r in today]
     low = min((statistics.mean(r["eval"]["sr_family"][x] for r in today) for x in FAMILIES), default=0)   # seed-mean
     lp = loc["stages"]["planner_pretrain"] if loc else None
@@ -726,7 +728,7 @@ def report():
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
-               section(lambda r: pipeline(r, "pipeline_default_amd24.json", "Today's default on the AMD machine", PIPELINE_AMD24),
+               section(lambda r: pipeline(r, "pipeline_default_amd24.json", "Session 24's default on the AMD machine", PIPELINE_AMD24),
                        "pipeline_default_amd24.json"),
                section(lambda r: pipeline(r, "pipeline_loc6_amd25.json", "The locality prior in the whole pipeline", PIPELINE_LOC6),
                        "pipeline_loc6_amd25.json"),
