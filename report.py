@@ -178,6 +178,12 @@ PIPELINE_LR1E3 = ("Session 25's default with the planner's peak LR halved (`--lr
                   "higher SR at each of seeds 0, 1 and 2), seed 0, AMD EPYC (session 25), its collect, tokenizer and semantic "
                   "stages copied from runs/default_amd24 (SR 0.133) as in the section above. Stage seconds: the VM ran "
                   "~1.5x slower that hour (policy stage 231 s against 156 s). ")
+PIPELINE_ET01 = ("Today's default (peak LR 1e-3) with the LFQ entropy temperature at 0.1 instead of 0.01 (`--entropy_temp "
+                 "0.1`: the tokenizer screen's best setting at the default's 2,000 steps, 29.58 dB trained alone), seed 0, "
+                 "AMD EPYC (session 27), on runs/default_amd24's demos (copied; collect is deterministic). Its semantic "
+                 "encoder came out bit for bit default_amd24's (each stage reseeds), so against lr1e3_amd25 (today's default "
+                 "at seed 0 on the same demos and semantic encoder) only the tokenizer, and through it the spatial "
+                 "encoder's start and the planner's image targets, differ. ")
 PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
                  "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages) and trains 400 steps: the "
                  "default, whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner; "
@@ -735,6 +741,8 @@ def report():
                section(lambda r: pipeline(r, "pipeline_lr1e3_amd25.json", "Half the planner's peak LR at batch 12", PIPELINE_LR1E3),
                        "pipeline_lr1e3_amd25.json"),
                lr_seeds(),
+               section(lambda r: pipeline(r, "pipeline_et01_amd27.json", "A softer LFQ entropy temperature in the whole pipeline",
+                                          PIPELINE_ET01), "pipeline_et01_amd27.json"),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
                                        BENCH_INTEL), "bench.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
