@@ -183,7 +183,8 @@ PIPELINE_ET01 = ("Today's default (peak LR 1e-3) with the LFQ entropy temperatur
                  "AMD EPYC (session 27), on runs/default_amd24's demos (copied; collect is deterministic). Its semantic "
                  "encoder came out bit for bit default_amd24's (each stage reseeds), so against lr1e3_amd25 (today's default "
                  "at seed 0 on the same demos and semantic encoder) only the tokenizer, and through it the spatial "
-                 "encoder's start and the planner's image targets, differ. ")
+                 "encoder's start and the planner's image targets, differ. Its stage seconds are not a measurement: the "
+                 "tokenizer stage was paused ~5 minutes while CI ran. ")
 PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
                  "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages) and trains 400 steps: the "
                  "default, whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner; "
