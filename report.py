@@ -198,12 +198,14 @@ PRETRAIN_LOCALITY = (" The same start as the section above (runs/default's token
                      "started at 3, 6 or 10, on each query's logit for x_t's token at its own grid position (e^6 = 403 against "
                      "the 143 other keys: ~74% of the attention at the start). The default row (no bias) is the first one "
                      "of the section above.")
-PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic encoder, session 24, AMD), 400 steps at the peak LR "
-                     "2e-3 of their day (at later commits add `lr=2e-3` to `--set`), with `copy_logit` (not in the paper, "
+PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic encoder, session 24, AMD), 400 steps, with "
+                     "`copy_logit` (not in the paper, "
                      "session 27): a learnable logit bonus, started at 4 or 8, on the sub-id x_t itself has at each position "
                      "(read by a frozen copy of the tokenizer's encoder), so the head starts as a copy of x_t's tokens and "
                      "only has to learn the changes. The default row (no prior) is the first one of \"What keeps the FDM "
-                     "from reading x_t?\" above. The second run's seconds include a 3-minute pause (`kill -STOP` while tests ran).")
+                     "from reading x_t?\" above. The first run trained at the peak LR 2e-3 (before the default moved; at later commits add `lr=2e-3` to "
+                     "`--set`); the second started just after it moved, so at 1e-3 (its seconds include a 3-minute pause "
+                     "while tests ran); the third is the second at 2e-3.")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
