@@ -475,8 +475,7 @@ class EVLP(nn.Module):
         if cfg.copy_logit:   # a copy prior in the head: the image head predicts changes to x_t's own tokens
             if cfg.ar:
                 raise ValueError("copy_logit is a one-pass head prior (EVLP-AR has no x_t ids at its steps)")
-            self.copy_encoder = nn.Sequential(copy.deepcopy(tokenizer.trunk), copy.deepcopy(tokenizer.to_bits))
-            self.copy_encoder.requires_grad_(False)
+            self.copy_tok = copy.deepcopy(tokenizer).requires_grad_(False)   # frozen: codes x_t as the targets are coded
             self.copy_gain = nn.Parameter(torch.full((cfg.n_sub,), float(cfg.copy_logit)))
         if cfg.ar:   # EVLP-AR reads the previous position's sub-ids back in
             self.sub_embed = nn.Embedding(cfg.n_sub * n_cls, d)
@@ -546,8 +545,7 @@ class EVLP(nn.Module):
         logits = self.img_head(h).view(*h.shape[:2], self.cfg.n_sub, 2 ** self.cfg.head_bits)
         if not self.cfg.copy_logit:
             return logits
-        with torch.no_grad():   # x_t's own sub-ids (B, N, n_sub), as the frozen tokenizer codes them
-            own = ids_to_targets(bits_to_ids(self.copy_encoder(x_t * 2 - 1)), self.cfg)
+        own = ids_to_targets(self.copy_tok.encode(x_t), self.cfg)                  # (B, N, n_sub) x_t's own sub-ids
         return logits + self.copy_gain[:, None] * F.one_hot(own, logits.shape[-1])
 
     def forward(self, images, task, instr=None, act_in=None, image_targets=None, want_image=True):
@@ -1596,9 +1594,9 @@ def _time_rounds(fns, repeat=3):
     return best
 
 
-def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_ar=False, tag=""):
+def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_k=0, tag=""):
     """{name + tag: fn} producing K decoded subgoal images for one observation, one-pass vs AR, SAME weights. AR draws
-    the K images as one batch of K sequences; with sequential_ar also as K single-image passes."""
+    the K images as one batch of K sequences; with sequential_k > 0 also sequential_k images as single-image passes."""
     one = EVLP(replace(cfg, ar=False), tok, sem).eval()
     ar = EVLP(replace(cfg, ar=True), tok, sem).eval()
     if weights is not None:
@@ -1612,16 +1610,17 @@ def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_ar=False, tag
             for k in k_list}
     for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
         runs[f"decode_{k}_s{tag}"] = lambda ids=sample(one, k): decode(ids)
-    if sequential_ar:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
-        k = max(k_list)
-        runs[f"ar_sequential_{k}_s{tag}"] = lambda k=k: decode(torch.cat([sample(ar, 1) for _ in range(k)], 1))
+    if sequential_k:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
+        seq = lambda: decode(torch.cat([sample(ar, 1) for _ in range(sequential_k)], 1))
+        runs[f"ar_sequential_{sequential_k}_s{tag}"] = seq
     return runs
 
 
 @torch.no_grad()
 def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False, repeat=5):
-    """Seconds to produce K decoded subgoal images (one-pass, AR, decoding alone), timed in interleaved rounds."""
-    return _time_rounds(_sampling_runs(cfg, tok, sem, k_list, weights, sequential_ar), repeat)
+    """Seconds to produce K decoded subgoal images (one-pass, AR, decoding alone), timed in interleaved rounds;
+    sequential_ar also times AR drawing the largest K one image after another."""
+    return _time_rounds(_sampling_runs(cfg, tok, sem, k_list, weights, max(k_list) if sequential_ar else 0), repeat)
 
 
 def machine():
@@ -1658,21 +1657,22 @@ def bench(quick_mode=False, out_path=None, name="default"):
     res["n_tokens"] = cfg.n_pos
     # every sampling time in one set of interleaved rounds, so that no two of them come from different minutes of the
     # VM: K = 1, 8 at N = 64 (the table), the K sweep at N = 64, the N sweep at K = 1 (other group sizes: untrained)
-    ks, groups = ((1, 4, 8, 16, 64), (4, 1)) if not quick_mode else ((1, 8), (4,))
-    table = _sampling_runs(cfg, tok, sem, (1, 8), weights, sequential_ar=True)
-    runs = {**table, **_sampling_runs(cfg, tok, sem, [k for k in ks if k not in (1, 8)], weights)}
+    ks, groups = ((1, 4, 8, 16, 64), (4, 2, 1)) if not quick_mode else ((1, 8), (4, 2))   # groups: N ascending
+    tag = lambda g: "" if g == cfg.group else f"@{g}"   # the config's own group is the table's and the K sweep's runs
+    runs = _sampling_runs(cfg, tok, sem, ks, weights, sequential_k=8)
     for g in groups:
-        runs.update(_sampling_runs(replace(cfg, group=g), tok, sem, (1,), tag=f"@{g}"))
+        if g != cfg.group:
+            runs.update(_sampling_runs(replace(cfg, group=g), tok, sem, (1,), tag=tag(g)))
     t = _time_rounds(runs, 2 if quick_mode else 5)
-    res.update({k: t[k] for k in table})
+    res.update({f"{m}_{k}_s": t[f"{m}_{k}_s"] for m in ("onepass", "ar", "decode") for k in (1, 8)})
+    res["ar_sequential_8_s"] = t["ar_sequential_8_s"]
     res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
     res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]
     res["ar_over_onepass_8_before_decoding"] = (res["ar_8_s"] - res["decode_8_s"]) / (res["onepass_8_s"] - res["decode_8_s"])
     res["ar_sequential_over_onepass_8"] = res["ar_sequential_8_s"] / res["onepass_8_s"]
     res["scaling_k"] = {k: {f"{m}_s": t[f"{m}_{k}_s"] for m in ("onepass", "ar", "decode")} for k in ks}
-    tags = sorted([(g, f"@{g}") for g in groups] + [(cfg.group, "")], reverse=True)   # N ascending
-    res["scaling_n"] = {replace(cfg, group=g).n_pos: {f"{m}_s": t[f"{m}_1_s{tag}"] for m in ("onepass", "ar", "decode")}
-                        for g, tag in tags}
+    res["scaling_n"] = {replace(cfg, group=g).n_pos: {f"{m}_s": t[f"{m}_1_s{tag(g)}"] for m in ("onepass", "ar", "decode")}
+                        for g in groups}
     # the reward and the world
     d = envs.collect(["move-all-to-area"], 4, seed=0)
     trip = [(d["x_t"][i], d["x_next"][(i + 1) % len(d["x_t"])], d["x_next"][i]) for i in range(len(d["x_t"]))]

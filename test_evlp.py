@@ -466,7 +466,7 @@ def test_copy_logit_prior_starts_the_head_at_x_t_own_tokens_and_learns_its_gain(
     assert torch.equal(ids[:, 0], own) and torch.equal(ids[:, 1], own), "a huge gain must copy x_t's tokens"
     loss, _ = evlp.sft_loss(model.train(), b)
     loss.backward()
-    assert model.copy_gain.grad.abs().sum() > 0 and all(p.grad is None for p in model.copy_encoder.parameters())
+    assert model.copy_gain.grad.abs().sum() > 0 and all(p.grad is None for p in model.copy_tok.parameters())
     with pytest.raises(ValueError, match="one-pass"):
         evlp.EVLP(evlp.replace(cfg, copy_logit=1.0, ar=True), tok, sem)
 
