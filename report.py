@@ -729,13 +729,13 @@ def report():
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=LR2_AT), "pipeline_default.json"),
              section(lambda r: table1(r, "table1_b12.json", "Table 1 analog", TABLE1_B12), "table1_b12.json"),
-             section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
              section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
-             section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
              section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
              section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
-    studies = [section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
+    studies = [section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
+               section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
+               section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
                section(lambda r: pipeline(r, "pipeline_default_amd24.json", "Session 24's default on the AMD machine", PIPELINE_AMD24),
                        "pipeline_default_amd24.json"),
