@@ -578,34 +578,45 @@ def last_stage_lr():
 
 
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
+ET_PAIRS = (("lr1e3_amd25", "et01_amd27"), ("lr1e3_s1_amd26", "et01_s1_amd28"), ("lr1e3_s2_amd26", "et01_s2_amd28"))
+LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
+            "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
+            "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
+            "stage seconds are not a measurement: they were paused while other commands ran. The 2e-3 runs trained at "
+            "the default of their day; since session 27 (this table's third pair) the default is 1e-3, so at later "
+            "commits their commands need `--lr 2e-3`.")
+ET_SEEDS = ("Today's default (the lr1e3 runs of the section above) against `--entropy_temp 0.1`, seed for seed on the AMD: "
+            "`python evlp.py --name et01_sS_amd28 --seed S --entropy_temp 0.1` for S = 1, 2 (session 28, on its partner's "
+            "demos and semantic encoder, copied: neither depends on the tokenizer) and et01_amd27 at seed 0 (section above). "
+            "Each trains its own tokenizer, and through it the spatial encoder's start and the planner's image targets "
+            "differ. Stage seconds are not a measurement (runs were paused while other commands ran).")
 
 
-def lr_seeds():
-    """Batch 12 at peak LR 2e-3 (the default until session 27) and 1e-3, seed for seed on the AMD (the pairs that finished)."""
-    pairs = [(load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json"), a, b) for a, b in LR_PAIRS]
+def paired_seeds(title, pairs, field, intro):
+    """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished)."""
+    pairs = [(load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json"), a, b) for a, b in pairs]
     pairs = [p for p in pairs if p[0] is not None and p[1] is not None]
     if len(pairs) < 2:
         return []
     names = [n for p in pairs for n in p[2:]]
     words = {2: "two", 3: "three"}.get(len(pairs), str(len(pairs)))
-    out = [f"### The planner's peak LR at batch 12, {words} seeds (`results/pipeline_{{{','.join(names)}}}.json`)",
-           "`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
-           f"for S = {', '.join(str(p[0]['config']['seed']) for p in pairs[1:])} (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
-           "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
-           "stage seconds are not a measurement: they were paused while other commands ran. The 2e-3 runs trained at "
-           "the default of their day; since session 27 (this table's third pair) the default is 1e-3, so at later "
-           "commits their commands need `--lr 2e-3`.", "",
-           header("run", "seed", "peak LR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid", "closed-loop SR",
-                  *FAMILIES)]
-    by_lr = {}
+    out = [f"### {title}, {words} seeds (`results/pipeline_{{{','.join(names)}}}.json`)", intro, "",
+           header("run", "seed", field, "tokenizer PSNR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid",
+                  "closed-loop SR", *FAMILIES)]
+    by_value = {}
     for r in (r for p in pairs for r in p[:2]):
         c, st, ev = r["config"], r["stages"], r["eval"]
-        by_lr.setdefault(c["lr"], []).append(ev["sr_mean"])
-        out.append(row(c["name"], c["seed"], c["lr"], f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
+        by_value.setdefault(c[field], []).append(ev["sr_mean"])
+        out.append(row(c["name"], c["seed"], c[field], f(st["tokenizer"]["psnr"], 2),
+                       f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
                        f(st["planner_rsft"]["subgoal_psnr"], 2), f(ev["valid"]), f(ev["sr_mean"]),
                        *(f(ev["sr_family"][x], 2) for x in FAMILIES)))
-    out += ["", f"Mean SR over the {words} seeds: " + ", ".join(f"peak LR {lr}: {statistics.mean(v):.3f} +- "
-                                                             f"{statistics.pstdev(v):.3f}" for lr, v in by_lr.items()) + "."]
+    gain = [b["eval"]["sr_mean"] - a["eval"]["sr_mean"] for a, b, *_ in pairs]
+    (v0, sr0), (v1, sr1) = by_value.items()
+    out += ["", f"Mean SR over the {words} seeds: {field} {v0}: {statistics.mean(sr0):.3f} +- {statistics.pstdev(sr0):.3f}, "
+            f"{field} {v1}: {statistics.mean(sr1):.3f} +- {statistics.pstdev(sr1):.3f}; paired difference "
+            f"{statistics.mean(gain):+.3f} +- {statistics.pstdev(gain):.3f} (per seed "
+            + " / ".join(f"{g:+.3f}" for g in gain) + ")."]
     return out
 
 
@@ -743,9 +754,10 @@ def report():
                        "pipeline_loc6_amd25.json"),
                section(lambda r: pipeline(r, "pipeline_lr1e3_amd25.json", "Half the planner's peak LR at batch 12", PIPELINE_LR1E3),
                        "pipeline_lr1e3_amd25.json"),
-               lr_seeds(),
+               paired_seeds("The planner's peak LR at batch 12", LR_PAIRS, "lr", LR_SEEDS),
                section(lambda r: pipeline(r, "pipeline_et01_amd27.json", "A softer LFQ entropy temperature in the whole pipeline",
                                           PIPELINE_ET01), "pipeline_et01_amd27.json"),
+               paired_seeds("The softer LFQ entropy temperature", ET_PAIRS, "entropy_temp", ET_SEEDS),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
                                        BENCH_INTEL), "bench.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
