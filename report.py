@@ -121,6 +121,15 @@ def table1(r, name="table1.json", title="Table 1 analog", intro=""):
     return out + stale(r)
 
 
+MAIN = ("Today's default config at seed 0: `python evlp.py` in a fresh clone (no `runs/`, nothing copied), with "
+        "nothing else running on the machine, so its stage seconds are a measurement of this AMD EPYC (AVX2); the Intel "
+        "Xeon (AVX-512) ran the default of session 23 in 1,357 s (RESULTS.md, \"The main job on the Intel machine\"). "
+        "Session 28; every held-out and closed-loop number equals lr1e3_amd25's (RESULTS.md), the same config and seed "
+        "assembled in sessions 24-25 from default_amd24's first stages: the pipeline repeats itself bit for bit on one "
+        "machine across sessions and commits. ")
+MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code), the README's main job until session 28: "
+              "the default of its day, the planner's peak LR 2e-3 (at later commits add `--lr 2e-3`). The Intel machine "
+              "has not been lent since, so today's default has not run on it. ")
 LR2_AT = ("Trained at the default of its day, the planner's peak LR 2e-3 (the default until session 27, when three seed "
           "pairs moved it to 1e-3: the LR table in RESULTS.md); at later commits add `--lr 2e-3` to the command to "
           "reproduce it. ")
@@ -676,7 +685,7 @@ def targets():
     best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
-    quick, loc = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json")
+    quick, loc, intel = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json"), load("pipeline_default_intel.json")
     today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # today's default config at seeds 0, 1, 2
     today = today if all(today) else []
     new = [r["eval"]["sr_mean"] for r in today]
@@ -684,12 +693,14 @@ def targets():
     lp = loc["stages"]["planner_pretrain"] if loc else None
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
+        *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
+            ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
-        ("EVLP RSFT closed-loop SR, the default until session 27 (peak LR 2e-3)", ">= 0.90 mean, every family >= 0.80",
+        ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
          f"{ev['sr_mean']:.3f} (lowest family {min(ev['sr_family'].values()):.2f})",
          ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
-        *([("... today's default (peak LR 1e-3), three seeds on the AMD", "(same)", f"{statistics.mean(new):.3f} +- "
+        *([("... today's default, three seeds on the AMD", "(same)", f"{statistics.mean(new):.3f} +- "
             f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
             "pipeline_lr1e3_{amd25,s1_amd26,s2_amd26}.json")] if new else []),
         *([("EVLP RSFT closed-loop SR, table 1's seeds (`python evlp.py table1_b12`)", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
@@ -738,13 +749,15 @@ def report():
 
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
-    paper = [targets(), world(), section(lambda r: pipeline(r, intro=LR2_AT), "pipeline_default.json"),
+    paper = [targets(), world(), section(lambda r: pipeline(r, intro=MAIN), "pipeline_default.json"),
              section(lambda r: table1(r, "table1_b12.json", "Table 1 analog", TABLE1_B12), "table1_b12.json"),
              section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
              section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
              section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
-    studies = [section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
+    studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
+                       "pipeline_default_intel.json"),
+               section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
                section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
                section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
