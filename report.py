@@ -162,8 +162,8 @@ PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): t
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
 PIPELINE_AMD24 = ("The default config of session 24 (peak LR 2e-3, the default until session 27: at later commits add "
-                  "`--lr 2e-3`) at seed 0 on the AMD EPYC machine: the same config and seed as the main "
-                  "job in README.md (Intel), other kernels and so other weights. Its collect, tokenizer and semantic stages "
+                  "`--lr 2e-3`) at seed 0 on the AMD EPYC machine: the same config and seed as the Intel "
+                  "main job (\"The main job on the Intel machine\" above), other kernels and so other weights. Its collect, tokenizer and semantic stages "
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
