@@ -122,11 +122,17 @@ def table1(r, name="table1.json", title="Table 1 analog", intro=""):
 
 
 MAIN = ("Today's default config at seed 0: `python evlp.py` in a fresh clone (no `runs/`, nothing copied), with "
-        "nothing else running on the machine, so its stage seconds are a measurement of this AMD EPYC (AVX2); the Intel "
-        "Xeon (AVX-512) ran the default of session 23 in 1,357 s (RESULTS.md, \"The main job on the Intel machine\"). "
-        "Session 28; every held-out and closed-loop number equals lr1e3_amd25's (RESULTS.md), the same config and seed "
-        "assembled in sessions 24-25 from default_amd24's first stages: the pipeline repeats itself bit for bit on one "
-        "machine across sessions and commits. ")
+        "nothing else running on the machine, so its stage seconds are a measurement of that machine (session 28; the "
+        "Intel Xeon's run of session 23's default: RESULTS.md, \"The main job on the Intel machine\"). ")
+
+
+def main_intro(r):
+    """MAIN, and whether the run repeats lr1e3_amd25 (the same config and seed, assembled from earlier sessions' stages)."""
+    twin = load("pipeline_lr1e3_amd25.json")
+    same = twin is not None and twin["stages"] == r["stages"] and twin["eval"] == r["eval"]
+    return MAIN + ("Every held-out and closed-loop number equals lr1e3_amd25's (RESULTS.md), the same config and seed "
+                   "assembled in sessions 24-25 from default_amd24's first stages: the pipeline repeats itself bit for "
+                   "bit on one machine across sessions and commits. " if same else "")
 MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code), the README's main job until session 28: "
               "the default of its day, the planner's peak LR 2e-3 (at later commits add `--lr 2e-3`). The Intel machine "
               "has not been lent since, so today's default has not run on it. ")
@@ -702,7 +708,7 @@ def targets():
          ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
         *([("... today's default, three seeds on the AMD", "(same)", f"{statistics.mean(new):.3f} +- "
             f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
-            "pipeline_lr1e3_{amd25,s1_amd26,s2_amd26}.json")] if new else []),
+            "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
         *([("EVLP RSFT closed-loop SR, table 1's seeds (`python evlp.py table1_b12`)", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
             f"{t1['systems']['evlp_rsft']['mean']['std']:.3f} over {t1['systems']['evlp_rsft']['mean']['n_seeds']} seeds",
             ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1_b12.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
@@ -749,7 +755,7 @@ def report():
 
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
-    paper = [targets(), world(), section(lambda r: pipeline(r, intro=MAIN), "pipeline_default.json"),
+    paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
              section(lambda r: table1(r, "table1_b12.json", "Table 1 analog", TABLE1_B12), "table1_b12.json"),
              section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
              section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
