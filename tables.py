@@ -78,6 +78,9 @@ for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained 
     TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
 for table in TABLES:   # every table trained before the semantic warmup became 10% (session 23) and the planner's
     TABLES[table] = {system: {"sem_warmup": 0.03, "lr": 2e-3, **o} for system, o in TABLES[table].items()}   # LR 1e-3 (27)
+TABLES["table1_lr1e3"] = {system: dict(o) for system, o in TABLES["table1_b12"].items()}   # table 1 at today's default:
+for o in TABLES["table1_lr1e3"].values():   # table1_b12's schedule (= the default's), today's semantic warmup and peak LR
+    del o["sem_warmup"], o["lr"]
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
