@@ -950,6 +950,24 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
                 "use_spatial", "ar", "query_from_image", "query_locality", "copy_logit"),
     "policy": ("image_size", "policy_width"),
 }
+_PRETRAIN = ("seed", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
+             "caption_weight", "train_spatial", "grid_pos_init")
+_SFT = (*_PRETRAIN, "sft_steps", "plan_text")   # each planner stage continues from the one before it
+_LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
+TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
+    "tokenizer": ("seed", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
+                  "commit_weight", "fg_weight"),
+    "semantic": ("seed", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives"),
+    "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
+    "planner_dagger": (*_LAST, "dagger_steps"),
+    "policy": ("seed", "episodes", "batch", "policy_steps", "goal_dropout"),   # not the planner: tables share it
+}
+
+
+def train_fields(stage):
+    """TRAIN_FIELDS of a pipeline stage name (policy_<mode>, planner_dagger<r> and policy_dagger<r> by prefix)."""
+    key = "policy" if stage.startswith("policy_") else stage.rstrip("0123456789")
+    return TRAIN_FIELDS[key] + (("dagger_steps",) if stage.startswith("policy_dagger") else ())
 
 
 def save_ckpt(path, modules, cfg, metrics):
@@ -975,15 +993,16 @@ def config_diff(stored, cfg, fields=None):
     return {f: (a[f], b[f]) for f in fields or a if a[f] != b[f]}
 
 
-def load_ckpt(path, modules, cfg, kind):
-    """Load state dicts saved by save_ckpt (weights_only=True: no code runs from the file)."""
+def load_ckpt(path, modules, cfg, kind, stage=None):
+    """Load state dicts saved by save_ckpt (weights_only=True: no code runs from the file). The stored config must
+    match cfg in the ARCH_FIELDS of `kind` and, given the pipeline `stage` the file holds, in its train_fields."""
     try:
         ck = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:
         raise RuntimeError(f"checkpoint {path} is corrupt or truncated ({type(e).__name__}: {e}); delete it to retrain") from None
     if not isinstance(ck, dict) or not {"config", "state", "metrics"} <= set(ck):
         raise RuntimeError(f"checkpoint {path} is not an EVLP-mini checkpoint")
-    diff = config_diff(ck["config"], cfg, ARCH_FIELDS[kind])
+    diff = config_diff(ck["config"], cfg, ARCH_FIELDS[kind] + (train_fields(stage) if stage else ()))
     if diff:
         raise ValueError(f"checkpoint {path} was trained with another config {diff} (stored, now); "
                          "use another --name or delete it")
@@ -1440,7 +1459,7 @@ def pipeline(cfg, progress=True, until=None):
         path = os.path.join(run, f"{name}.pt")
         used.append(name)
         if os.path.exists(path):
-            m = metrics["stages"][name] = load_ckpt(path, modules, cfg, kind)
+            m = metrics["stages"][name] = load_ckpt(path, modules, cfg, kind, name)
             if measure is not None and "heldout_tasks" not in m and rank == 0:
                 m.update(measure())
                 save_ckpt(path, modules, cfg, m)

@@ -833,6 +833,24 @@ def test_pipeline_until_stops_after_the_named_stage_and_later_calls_resume(tmp_p
     m, (_, _, model, pol) = evlp.pipeline(cfg, progress=False, until="planner_pretrain")
     assert model is not None and pol is None and "planner_sft" not in m["stages"]
     assert m["seconds"]["tokenizer"] == before["tokenizer"]   # loaded, not retrained (timers keep the training run)
+    with pytest.raises(ValueError, match="entropy_temp"):   # the unfinished run resumed with another tokenizer config
+        evlp.pipeline(evlp.replace(cfg, entropy_temp=0.1), progress=False, until="semantic")
+
+
+def test_a_stage_is_refused_when_a_field_its_training_reads_differs_and_kept_when_only_later_ones_do(tmp_path, parts):
+    cfg, D, tok, sem = parts
+    path = str(tmp_path / "policy.pt")
+    pol = evlp.Policy(cfg, "multimodal")
+    evlp.save_ckpt(path, {"policy": pol}, cfg, {})
+    for later in (dict(rl=False), dict(plan_text=False), dict(sft_steps=7), dict(eval_episodes=3)):   # tables share it
+        evlp.load_ckpt(path, {"policy": pol}, evlp.replace(cfg, **later), "policy", "policy_multimodal")
+    with pytest.raises(ValueError, match="policy_steps"):
+        evlp.load_ckpt(path, {"policy": pol}, evlp.replace(cfg, policy_steps=7), "policy", "policy_multimodal")
+    evlp.save_ckpt(path, {"tokenizer": tok}, cfg, {})
+    evlp.load_ckpt(path, {"tokenizer": tok}, evlp.replace(cfg, lr=5e-4), "tokenizer", "tokenizer")
+    assert "lr" in evlp.train_fields("planner_pretrain") and "rl" not in evlp.train_fields("planner_sft")
+    assert "rl" in evlp.train_fields("planner_rsft") and "dagger_steps" in evlp.train_fields("policy_dagger1")
+    assert set(evlp.train_fields("planner_dagger0")) >= set(evlp.train_fields("planner_sft_more"))
 
 
 def test_a_resumed_run_trains_what_an_uninterrupted_one_does(tmp_path, monkeypatch):
