@@ -97,6 +97,8 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
                        "batch12/policy_multimodal.pt"),
 }
 POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
+# (its initialization follows the number of stages before it: G_rl_only and long_no_last, one planner stage short,
+# would draw another one training their own; the shared policy is trained identically from another draw)
 SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives")   # ... and the semantic encoder
 UP_TO_SFT = ("demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt")   # a last-stage variant's start
 
