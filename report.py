@@ -144,6 +144,11 @@ TABLE1_B12 = ("The paper's table 1 systems on the default config's schedule (bat
               "`BATCH12` in tables.py, the default since session 22 and the budget table's "
               "`batch12`: batch 24's samples in twice the updates, 3.3x its SR over three seeds at about its cost). evlp_rsft "
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
+TABLE1_LR1E3 = ("The paper's table 1 systems at today's default config (batch 12's schedule as in table1_b12, the semantic warmup "
+                "10% and the planner's peak LR 1e-3; `TABLES[\"table1_lr1e3\"]` in tables.py), on the AMD EPYC. Each seed's evlp_rsft "
+                "is that seed's default run reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26: the same config); the "
+                "others start from its demos, tokenizer, semantic encoder and, where the fields match, its policy. Filled over "
+                "sessions (resumable); rows trained while the job was paused for the tests count the pause in their seconds. ")
 TABLE1_B24 = ("The same six systems on the batch-24 schedule that was the default until session 22 (`BATCH24` in tables.py: "
               "batch 24, 400 pretraining, 1,800 SFT, 200 RSFT / SFT-more and 600 policy steps; `python evlp.py table1` "
               "trains them so). ")
@@ -763,6 +768,8 @@ def report():
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
                        "pipeline_default_intel.json"),
+               section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog at today's default", TABLE1_LR1E3),
+                       "table1_lr1e3.json"),
                section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
                section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
                section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
