@@ -936,7 +936,11 @@ def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_traine
     assert evlp.Config().sem_warmup == 0.1 and evlp.config_from_dict(evlp.asdict(evlp.Config())).sem_warmup == 0.1
     for table, systems in tables.TABLES.items():
         for system, o in systems.items():
-            assert evlp.replace(evlp.Config(), **o).sem_warmup == 0.03, (table, system)
+            cfg = evlp.replace(evlp.Config(), **o)
+            if table == "table1_lr1e3":   # table 1 at today's default: its reference system IS the default config
+                assert (cfg.sem_warmup, cfg.lr, cfg.batch) == (0.1, 1e-3, 12) and next(iter(systems.values())) == {}
+            else:
+                assert cfg.sem_warmup == 0.03, (table, system)
 
 
 def test_tables_share_a_stage_only_when_it_would_train_identically():
