@@ -14,7 +14,7 @@ from dataclasses import replace
 import numpy as np
 
 import envs
-from evlp import Config, System, config_diff, evaluate, machine, pipeline, quick
+from evlp import ARCH_FIELDS, TRAIN_FIELDS, Config, System, config_diff, evaluate, machine, pipeline, quick
 
 BATCH24 = dict(batch=24, pretrain_steps=400, sft_steps=1800, rsft_steps=200, policy_steps=600)   # the default until session 22
 BATCH12 = dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200)   # BATCH24's samples, 2x the updates
@@ -78,9 +78,8 @@ for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained 
     TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
 for table in TABLES:   # every table trained before the semantic warmup became 10% (session 23) and the planner's
     TABLES[table] = {system: {"sem_warmup": 0.03, "lr": 2e-3, **o} for system, o in TABLES[table].items()}   # LR 1e-3 (27)
-TABLES["table1_lr1e3"] = {system: dict(o) for system, o in TABLES["table1_b12"].items()}   # table 1 at today's default:
-for o in TABLES["table1_lr1e3"].values():   # table1_b12's schedule (= the default's), today's semantic warmup and peak LR
-    del o["sem_warmup"], o["lr"]
+TABLES["table1_lr1e3"] = {system: {k: v for k, v in o.items() if k not in ("sem_warmup", "lr")}   # table 1 at today's
+                          for system, o in TABLES["table1_b12"].items()}   # default: table1_b12 without the two pins
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
@@ -96,10 +95,10 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     "batch12_hn_sft": ("vision:sem_hardneg_x2/semantic.pt", "batch12_hn/planner_pretrain.pt", "batch12_hn/planner_sft.pt",
                        "batch12/policy_multimodal.pt"),
 }
-POLICY_FIELDS = ("episodes", "batch", "policy_steps", "policy_width", "goal_dropout")   # what a fresh policy depends on
+POLICY_FIELDS = ARCH_FIELDS["policy"] + TRAIN_FIELDS["policy"]   # what a fresh policy depends on
 # (its initialization follows the number of stages before it: G_rl_only and long_no_last, one planner stage short,
 # would draw another one training their own; the shared policy is trained identically from another draw)
-SEMANTIC_FIELDS = ("episodes", "sem_dim", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives")   # ... and the semantic encoder
+SEMANTIC_FIELDS = ARCH_FIELDS["semantic"] + TRAIN_FIELDS["semantic"]   # ... and the semantic encoder
 UP_TO_SFT = ("demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt")   # a last-stage variant's start
 
 
