@@ -139,12 +139,13 @@ MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code)
 LR2_AT = ("Trained at the default of its day, the planner's peak LR 2e-3 (the default until session 27, when three seed "
           "pairs moved it to 1e-3: the LR table in RESULTS.md); at later commits add `--lr 2e-3` to the command to "
           "reproduce it. ")
-TABLE1_B12 = ("The paper's table 1 systems on the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, 400 RSFT / "
-              "SFT-more and 1,200 policy steps, at the peak LR 2e-3 of their day, which tables.py keeps for every table; "
+TABLE1_B12 = ("The README's table 1 until session 30: the paper's table 1 systems on the default config's schedule (batch 12: "
+              "800 pretraining, 3,600 SFT, 400 RSFT / SFT-more and 1,200 policy steps, at the peak LR 2e-3 and the 3% "
+              "semantic warmup of their day, which tables.py keeps for it; "
               "`BATCH12` in tables.py, the default since session 22 and the budget table's "
               "`batch12`: batch 24's samples in twice the updates, 3.3x its SR over three seeds at about its cost). evlp_rsft "
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
-TABLE1_LR1E3 = ("The paper's table 1 systems at today's default config (batch 12's schedule as in table1_b12, the semantic warmup "
+TABLE1_LR1E3 = ("The paper's table 1 systems at today's default config (batch 12's schedule as in table1_b12 of RESULTS.md, the semantic warmup "
                 "10% and the planner's peak LR 1e-3; `TABLES[\"table1_lr1e3\"]` in tables.py), on the AMD EPYC. Each seed's evlp_rsft "
                 "is that seed's default run reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26: the same config); the "
                 "others start from its demos, tokenizer, semantic encoder and, where the fields match, its policy. Filled over "
@@ -684,14 +685,15 @@ def best_tokenizers():
 
 def targets():
     """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
-    p, b, t1 = load("pipeline_default.json"), load(BENCH), load("table1_b12.json")   # table1_b12: the default's schedule
+    p, b, t1 = load("pipeline_default.json"), load(BENCH), load("table1_lr1e3.json")   # table 1 at the default config
     if p is None or b is None:
         return []
     ok = lambda c: "yes" if c else "**no**"
     st, ev, sec = p["stages"], p["eval"], p["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
-    tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "ablations", "budget", "vision", "dagger")}
+    tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "table1_lr1e3", "ablations", "budget", "vision", "dagger")}
     b24 = (tables["table1"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
+    b12 = (tables["table1_b12"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
     runs = [(f"{n} {k}", v) for n, r in tables.items() if r for k, v in r["runs"].items()]
     best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
@@ -711,18 +713,17 @@ def targets():
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
          f"{ev['sr_mean']:.3f} (lowest family {min(ev['sr_family'].values()):.2f})",
          ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
-        *([("... today's default, three seeds on the AMD", "(same)", f"{statistics.mean(new):.3f} +- "
+        *([("... today's default, three seeds on the AMD (table 1's EVLP RSFT rows, `python evlp.py table1_lr1e3`)", "(same)", f"{statistics.mean(new):.3f} +- "
             f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
             "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
-        *([("EVLP RSFT closed-loop SR, table 1's seeds (`python evlp.py table1_b12`)", "(same)", f"{t1['systems']['evlp_rsft']['mean']['mean']:.3f} +- "
-            f"{t1['systems']['evlp_rsft']['mean']['std']:.3f} over {t1['systems']['evlp_rsft']['mean']['n_seeds']} seeds",
-            ok(t1["systems"]["evlp_rsft"]["mean"]["mean"] >= 0.9), "table1_b12.json")] if t1 and "evlp_rsft" in t1["systems"] else []),
+        *([("... at the planner's peak LR 2e-3, the default until session 27 (`python evlp.py table1_b12`)", "(same)",
+            f"{b12['mean']:.3f} +- {b12['std']:.3f} over {b12['n_seeds']} seeds", ok(b12["mean"] >= 0.9), "table1_b12.json")] if b12 else []),
         *([("... on the batch-24 schedule, the default until session 22 (`python evlp.py table1`)", "(same)",
             f"{b24['mean']:.3f} +- {b24['std']:.3f} over {b24['n_seeds']} seeds", ok(b24["mean"] >= 0.9), "table1.json")] if b24 else []),
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
         ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
-         if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1_b12.json"),
+         if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1_lr1e3.json"),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
         *([(f"... best trained alone at {label} (`{name}`, not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
@@ -761,15 +762,15 @@ def report():
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
-             section(lambda r: table1(r, "table1_b12.json", "Table 1 analog", TABLE1_B12), "table1_b12.json"),
+             section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
              section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
              section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
                        "pipeline_default_intel.json"),
-               section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog at today's default", TABLE1_LR1E3),
-                       "table1_lr1e3.json"),
+               section(lambda r: table1(r, "table1_b12.json", "Table 1 analog at the planner's peak LR 2e-3", TABLE1_B12),
+                       "table1_b12.json"),
                section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
                section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
                section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
