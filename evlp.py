@@ -112,6 +112,7 @@ class Config:
     policy_steps: int = 1200        # policy training steps
     policy_width: int = 16          # policy conv channels
     goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
+    policy_coords: bool = False     # not in the paper: x, y coordinate input channels (CoordConv) for words naming places
     # DAgger (Ross et al. 2011; not in the paper): the oracle relabels the states the system itself reaches
     dagger_rounds: int = 0          # rounds after the policy stage: roll out, relabel, fine-tune planner + policy
     dagger_episodes: int = 50       # rollouts per task per round on train seeds (0 = the same fine-tuning, no new data)
@@ -811,7 +812,9 @@ class Policy(nn.Module):
     Conditioning: `language` (the planner's action words, by cross-attention from the bottleneck to the
     words), `image` (the subgoal frame as extra input channels), `multimodal` (both; the paper's variant),
     `instruction` (the high-level instruction alone: the end-to-end CLIPort baseline). The place pass also
-    sees a heatmap of the chosen pick, as Transporter conditions placing on the picked object."""
+    sees a heatmap of the chosen pick, as Transporter conditions placing on the picked object. `policy_coords` adds
+    two channels holding each pixel's x and y (CoordConv, Liu et al. 2018): a fully convolutional net barely knows
+    where on the table a pixel is, which words like "the top left corner" or "the bottom side" ask for."""
 
     def __init__(self, cfg, mode):
         super().__init__()
@@ -819,7 +822,8 @@ class Policy(nn.Module):
             raise ValueError(f"unknown policy mode {mode!r}")
         c, self.mode = cfg.policy_width, mode
         self.uses_goal, self.uses_text = mode in ("image", "multimodal"), mode != "image"
-        self.enc1 = nn.Conv2d(3 + 3 * self.uses_goal + 1, c, 3, padding=1)
+        self.coords = cfg.policy_coords
+        self.enc1 = nn.Conv2d(3 + 3 * self.uses_goal + 1 + 2 * self.coords, c, 3, padding=1)
         self.enc2 = nn.Conv2d(c, 2 * c, 4, stride=2, padding=1)
         self.enc3 = nn.Conv2d(2 * c, 4 * c, 4, stride=2, padding=1)
         if self.uses_text:
@@ -834,6 +838,9 @@ class Policy(nn.Module):
     def forward(self, img, goal, text, pick_map):
         """img, goal: (B, 3, S, S) in [0,1]; text: (B, L) word ids; pick_map: (B, 1, S, S) -> (B, S*S) logits."""
         x = torch.cat([img * 2 - 1] + ([goal * 2 - 1] if self.uses_goal else []) + [pick_map], 1)
+        if self.coords:   # (B, 2, S, S): x and y in [-1, 1]
+            g = torch.linspace(-1, 1, img.shape[-1], device=img.device)
+            x = torch.cat([x, torch.stack(torch.meshgrid(g, g, indexing="xy")).expand(len(x), -1, -1, -1)], 1)
         h1 = F.gelu(self.enc1(x))                                    # (B, c, S, S)
         h2 = F.gelu(self.enc2(h1))                                   # (B, 2c, S/2, S/2)
         h3 = F.gelu(self.enc3(h2))                                   # (B, 4c, S/4, S/4)
@@ -948,7 +955,7 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
                 "use_spatial", "ar", "query_from_image", "query_locality", "copy_logit"),
-    "policy": ("image_size", "policy_width"),
+    "policy": ("image_size", "policy_width", "policy_coords"),
 }
 _PRETRAIN = ("seed", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
              "caption_weight", "train_spatial", "grid_pos_init")
@@ -1303,14 +1310,15 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     return out
 
 
-def train_policy(cfg, mode, D, pol=None, steps=None):
-    """Train a fresh policy, or fine-tune `pol` for `steps` (DAgger rounds)."""
+def train_policy(cfg, mode, D, pol=None, steps=None, probe=None):
+    """Train a fresh policy, or fine-tune `pol` for `steps` (DAgger rounds); `probe(pol)` is logged 9 times."""
     fresh = pol is None
     pol = Policy(cfg, mode).to(cfg.device) if fresh else pol.train()
     draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + (0 if fresh else len(D["x_t"])))   # each round: new batches
-    trace, _ = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
-                     lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg)
-    return pol, {"loss": trace[-20:]}
+    trace, curve = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
+                         lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg,
+                         probe=probe and (lambda: probe(pol)))
+    return pol, {"loss": trace[-20:], **({"heldout_curve": curve} if probe else {})}
 
 
 @torch.no_grad()

@@ -78,8 +78,14 @@ for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained 
     TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
 for table in TABLES:   # every table trained before the semantic warmup became 10% (session 23) and the planner's
     TABLES[table] = {system: {"sem_warmup": 0.03, "lr": 2e-3, **o} for system, o in TABLES[table].items()}   # LR 1e-3 (27)
-TABLES["table1_lr1e3"] = {system: {k: v for k, v in o.items() if k not in ("sem_warmup", "lr")}   # table 1 at today's
-                          for system, o in TABLES["table1_b12"].items()}   # default: table1_b12 without the two pins
+for table in ("table1", "ablations"):   # tables 1 and 3 at today's default: the b12 tables without the two pins
+    TABLES[f"{table}_lr1e3"] = {system: {k: v for k, v in o.items() if k not in ("sem_warmup", "lr")}
+                                for system, o in TABLES[f"{table}_b12"].items()}
+TABLES["word_policy"] = {  # not in the paper: table 1's language planner with a word-only policy trained 3x as long
+    "language_planner": TABLES["table1_lr1e3"]["language_planner"],
+    "language_policy_x3": {**TABLES["table1_lr1e3"]["language_planner"], "policy_steps": 3600},
+}
+AT_DEFAULT = ("table1_lr1e3", "ablations_lr1e3", "word_policy")   # the tables trained at today's default config
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),
@@ -88,6 +94,7 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     **{s: ("planner_pretrain.pt", "long_rsft/planner_sft.pt", "long_rsft/policy_multimodal.pt") for s in ("long_sft", "long_no_last")},
     **{s: ("long_rsft/policy_multimodal.pt",) for s in ("long_qxt", "long_half_lr")},   # the policy does not depend on the planner
     "pre1200_sft400": ("pretrain_x3/planner_pretrain.pt",),
+    "language_policy_x3": ("planner_pretrain.pt", "planner_sft.pt", "planner_sft_more.pt"),   # the same planner
     "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
     "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
     "batch12_hn": ("vision:sem_hardneg_x2/semantic.pt", "batch12/policy_multimodal.pt"),

@@ -712,6 +712,26 @@ def test_policy_heatmaps_and_loss(parts, mode):
     assert torch.isfinite(loss) and pick.shape == (3, 2) and ((0 <= pick) & (pick <= 1)).all()
 
 
+def test_coordinate_channels_let_the_policy_tell_positions_of_a_uniform_table_apart(parts):
+    cfg, D, tok, sem = parts
+    blank, text = torch.full((1, 3, 64, 64), 0.5), D["act"][:1]
+    for coords in (False, True):
+        torch.manual_seed(0)
+        pol = evlp.Policy(evlp.replace(cfg, image_size=64, policy_coords=coords), "language")
+        logits = pol(blank, blank, text, torch.zeros(1, 1, 64, 64)).view(64, 64)
+        a, b = logits[16:40, 16:40], logits[20:44, 20:44]   # beyond the padding's reach; 4 px (the net's stride) apart
+        assert torch.allclose(a, b, atol=1e-6) != coords
+
+
+def test_policy_training_logs_its_heldout_probe_nine_times_along_the_schedule(parts):
+    cfg, D, tok, sem = parts
+    cfg = evlp.replace(cfg, policy_steps=16)
+    pol, m = evlp.train_policy(cfg, "language", D, probe=lambda p: evlp.policy_metrics(p, D, cfg))
+    assert [s for s, _ in m["heldout_curve"]] == list(range(0, 17, 2))
+    assert m["heldout_curve"][-1][1] == evlp.policy_metrics(pol, D, cfg)   # the last probe is the trained policy's
+    assert "heldout_curve" not in evlp.train_policy(cfg, "language", D)[1]
+
+
 def test_every_config_field_is_documented_and_help_shows_it(capsys):
     docs = evlp._field_help()
     assert set(docs) == {f.name for f in evlp.fields(evlp.Config)} and all(docs.values())
@@ -937,8 +957,9 @@ def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_traine
     for table, systems in tables.TABLES.items():
         for system, o in systems.items():
             cfg = evlp.replace(evlp.Config(), **o)
-            if table == "table1_lr1e3":   # table 1 at today's default: its reference system IS the default config
-                assert evlp.replace(evlp.Config(), **next(iter(systems.values()))) == evlp.Config() and cfg.lr == 1e-3
+            if table in tables.AT_DEFAULT:   # trained at today's default (tables 1 and 3: their reference system IS it)
+                assert cfg.sem_warmup == 0.1 and cfg.lr == 1e-3, (table, system)
+                assert table == "word_policy" or evlp.replace(evlp.Config(), **next(iter(systems.values()))) == evlp.Config()
             else:
                 assert cfg.sem_warmup == 0.03, (table, system)
 
@@ -975,6 +996,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     g, b = share("ablations_b12", "G_rl_only"), share("ablations_b12", "B_wo_en")   # table 3 on batch12's schedule
     assert ("ref", "planner_pretrain.pt") in g and ("ref", "planner_sft.pt") not in g
     assert ("ref", "policy_multimodal.pt") in b and not any("planner" in f for _, f in b)
+    x3 = share("word_policy", "language_policy_x3")   # the language planner's own planner stages, a 3x longer policy
+    assert {("ref", f"planner_{s}.pt") for s in ("pretrain", "sft", "sft_more")} <= set(x3)
+    assert not any(f.startswith("policy") for _, f in x3)
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
