@@ -81,11 +81,11 @@ for table in TABLES:   # every table trained before the semantic warmup became 1
 for table in ("table1", "ablations"):   # tables 1 and 3 at today's default: the b12 tables without the two pins
     TABLES[f"{table}_lr1e3"] = {system: {k: v for k, v in o.items() if k not in ("sem_warmup", "lr")}
                                 for system, o in TABLES[f"{table}_b12"].items()}
-TABLES["word_policy"] = {  # not in the paper: table 1's language planner with a word-only policy trained 3x as long
+TABLES["language_policy"] = {  # not in the paper: table 1's language planner with a word-only policy trained 3x as long
     "language_planner": TABLES["table1_lr1e3"]["language_planner"],
     "language_policy_x3": {**TABLES["table1_lr1e3"]["language_planner"], "policy_steps": 3600},
 }
-AT_DEFAULT = ("table1_lr1e3", "ablations_lr1e3", "word_policy")   # the tables trained at today's default config
+AT_DEFAULT = ("table1_lr1e3", "ablations_lr1e3", "language_policy")   # the tables trained at today's default config
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),

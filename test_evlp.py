@@ -959,7 +959,7 @@ def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_traine
             cfg = evlp.replace(evlp.Config(), **o)
             if table in tables.AT_DEFAULT:   # trained at today's default (tables 1 and 3: their reference system IS it)
                 assert cfg.sem_warmup == 0.1 and cfg.lr == 1e-3, (table, system)
-                assert table == "word_policy" or evlp.replace(evlp.Config(), **next(iter(systems.values()))) == evlp.Config()
+                assert table == "language_policy" or evlp.replace(evlp.Config(), **next(iter(systems.values()))) == evlp.Config()
             else:
                 assert cfg.sem_warmup == 0.03, (table, system)
 
@@ -996,7 +996,7 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     g, b = share("ablations_b12", "G_rl_only"), share("ablations_b12", "B_wo_en")   # table 3 on batch12's schedule
     assert ("ref", "planner_pretrain.pt") in g and ("ref", "planner_sft.pt") not in g
     assert ("ref", "policy_multimodal.pt") in b and not any("planner" in f for _, f in b)
-    x3 = share("word_policy", "language_policy_x3")   # the language planner's own planner stages, a 3x longer policy
+    x3 = share("language_policy", "language_policy_x3")   # the language planner's own planner stages, a 3x longer policy
     assert {("ref", f"planner_{s}.pt") for s in ("pretrain", "sft", "sft_more")} <= set(x3)
     assert not any(f.startswith("policy") for _, f in x3)
 
