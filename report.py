@@ -489,6 +489,33 @@ def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity l
     return out
 
 
+def word_policy(r):
+    out = [f"### Why does the word-only policy miss? `{r['command']}` (`results/word_policy.json`)",
+           f"The low-level policy trained alone on runs/{r['run']}'s demos per variant (Config overrides; the same draws, "
+           "the initialization of a fresh process at the run's seed), with the expert's own action words as input, probed 9 "
+           "times along its one cosine schedule (`curve`: pick / place). Held-out single-step accuracy (`evlp.policy_metrics`: "
+           "pick within 0.03, place within 0.05 of the expert's, 512 steps over all tasks) and place accuracy per family. "
+           "First row: the run's multimodal policy, untrained further, with its subgoal image and with x_t in its place "
+           "(the words alone).", "", header("variant", "steps", "pick", "place", *FAMILIES, "curve (pick / place)", "s")]
+    for name, v in r["variants"].items():
+        if "curve" not in v:
+            for label, m in (("with the goal image", v["with_goal"]), ("words only (goal = x_t)", v["words_only"])):
+                out.append(row(f"{name}: {label}", "-", f(m["pick_acc"]), f(m["place_acc"]),
+                               *[f(m["place_acc_family"].get(x), 2) for x in FAMILIES], "-", "-"))
+            continue
+        curve = " ".join(f"{p:.2f}/{q:.2f}" for _, p, q in v["curve"])
+        out.append(row(name, v["policy_steps"], f(v["pick_acc"]), f(v["place_acc"]),
+                       *[f(v["place_acc_family"].get(x), 2) for x in FAMILIES], curve, f(v["seconds"], 0)))
+    return out
+
+
+LANGUAGE_POLICY = ("Table 1's language planner (w/o Gen) at today's default, reused whole from table1_lr1e3, against the same "
+                   "planner (its three planner stages shared) with a word-only policy trained 3x as long (3,600 steps), and "
+                   "table 1's EVLP RSFT planner with its multimodal policy trained as long (`evlp_policy_x3`); not in the "
+                   "paper. Does a better word policy close the language planner's gap to EVLP (table 1: EVLP RSFT "
+                   "0.145 +- 0.015), and does EVLP gain as much from the same budget? ")
+
+
 def tokenizer_screen(r):
     return tokenizer_budget(r, "Which tokenizer loss setting separates more patches? A short screen:", "tokenizer_screen.json",
                             "The same measurements as the table above; most variants train for a fifth of the default's steps "
@@ -806,6 +833,9 @@ def report():
                                                  "copying x_t?", PRETRAIN_COPYHEAD), "pretrain_copyhead.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
+               section(word_policy, "word_policy.json"),
+               section(lambda r: table1(r, "language_policy.json", "The language planner with a longer word-only policy",
+                                        LANGUAGE_POLICY), "language_policy.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
                section(tokenizer_weighting, "tokenizer_weighting.json"),

@@ -999,6 +999,8 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     x3 = share("language_policy", "language_policy_x3")   # the language planner's own planner stages, a 3x longer policy
     assert {("ref", f"planner_{s}.pt") for s in ("pretrain", "sft", "sft_more")} <= set(x3)
     assert not any(f.startswith("policy") for _, f in x3)
+    evlp_x3 = share("language_policy", "evlp_policy_x3")   # EVLP RSFT's planner from table 1's run at that seed
+    assert ("table1_lr1e3_s0_evlp_rsft", "planner_rsft.pt") in evlp_x3 and not any(f.startswith("policy") for _, f in evlp_x3)
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):

@@ -65,6 +65,8 @@ def main():
         rows[text] = row
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         json.dump(res, open(args.out, "w"), indent=1)
+    variants = ";".join(k for k in rows if "curve" in rows[k])   # every row so far: one command reproduces them all
+    res["command"] = f"python experiments/word_policy.py --run {args.run} --variants {shlex.quote(variants)}"
     json.dump(res, open(args.out, "w"), indent=1)
     for name, r in rows.items():
         if "curve" in r:
