@@ -834,7 +834,7 @@ def report():
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(word_policy, "word_policy.json"),
-               section(lambda r: table1(r, "language_policy.json", "The language planner with a longer word-only policy",
+               section(lambda r: table1(r, "language_policy.json", "Longer policies: the language planner's and EVLP's",
                                         LANGUAGE_POLICY), "language_policy.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),

@@ -1,4 +1,4 @@
-"""python experiments/word_policy.py [--variants "policy_steps=2400"]: why does the word-only policy (the language
+"""python experiments/word_policy.py [--variants "policy=language,policy_steps=3600"]: why does the word-only policy (the language
 planner's, table 1) pick the wrong place far more often than the multimodal one, given the same expert words?
 
 Trains the low-level policy alone on runs/<run>'s demos, once per variant (evlp.Config overrides, any mode via
@@ -43,8 +43,14 @@ def main():
     base = evlp.config_from_dict(json.load(open(os.path.join(run, "metrics.json")))["config"])
     D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join(run, "demos.npz"))))
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    res.update({"command": "python " + shlex.join(sys.argv), "machine": evlp.machine(), "run": args.run})
+    res.update({"machine": evlp.machine(), "run": args.run})
     rows = res.setdefault("variants", {})
+
+    def save():   # the command names every row's variant: rerun, it reproduces them all
+        res["command"] = f"python experiments/word_policy.py --run {args.run} --variants " + shlex.quote(
+            ";".join(k for k in rows if "curve" in rows[k]))
+        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+        json.dump(res, open(args.out, "w"), indent=1)
     if "run_multimodal_words_only" not in rows:
         pol = evlp.Policy(base, "multimodal").eval()
         evlp.load_ckpt(os.path.join(run, "policy_multimodal.pt"), {"policy": pol}, base, "policy")
@@ -63,11 +69,8 @@ def main():
         if cfg.policy == "multimodal":
             row["words_only"] = words_only(pol, V, cfg)
         rows[text] = row
-        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
-        json.dump(res, open(args.out, "w"), indent=1)
-    variants = ";".join(k for k in rows if "curve" in rows[k])   # every row so far: one command reproduces them all
-    res["command"] = f"python experiments/word_policy.py --run {args.run} --variants {shlex.quote(variants)}"
-    json.dump(res, open(args.out, "w"), indent=1)
+        save()
+    save()
     for name, r in rows.items():
         if "curve" in r:
             print(f"{name:40s} pick {r['pick_acc']:.3f} place {r['place_acc']:.3f} ({r['seconds']:.0f} s)  curve "
