@@ -712,15 +712,17 @@ def best_tokenizers():
 
 def targets():
     """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
-    p, b, t1 = load("pipeline_default.json"), load(BENCH), load("table1_lr1e3.json")   # table 1 at the default config
+    p, b = load("pipeline_default.json"), load(BENCH)
     if p is None or b is None:
         return []
     ok = lambda c: "yes" if c else "**no**"
     st, ev, sec = p["stages"], p["eval"], p["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "table1_lr1e3", "ablations", "budget", "vision", "dagger")}
-    b24 = (tables["table1"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
-    b12 = (tables["table1_b12"] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")
+    t1 = tables["table1_lr1e3"]   # table 1 at the default config
+    older = [(label, n, (tables[n] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")) for label, n in (
+        ("at the planner's peak LR 2e-3, the default until session 27", "table1_b12"),
+        ("on the batch-24 schedule, the default until session 22", "table1"))]   # earlier defaults' table 1
     runs = [(f"{n} {k}", v) for n, r in tables.items() if r for k, v in r["runs"].items()]
     best_name, best = max(runs, key=lambda kv: kv[1]["sr_mean"]) if runs else ("-", {"sr_mean": None, "sr_family": {}})
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
@@ -743,10 +745,8 @@ def targets():
         *([("... today's default, three seeds on the AMD (table 1's EVLP RSFT rows, `python evlp.py table1_lr1e3`)", "(same)", f"{statistics.mean(new):.3f} +- "
             f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
             "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
-        *([("... at the planner's peak LR 2e-3, the default until session 27 (`python evlp.py table1_b12`)", "(same)",
-            f"{b12['mean']:.3f} +- {b12['std']:.3f} over {b12['n_seeds']} seeds", ok(b12["mean"] >= 0.9), "table1_b12.json")] if b12 else []),
-        *([("... on the batch-24 schedule, the default until session 22 (`python evlp.py table1`)", "(same)",
-            f"{b24['mean']:.3f} +- {b24['std']:.3f} over {b24['n_seeds']} seeds", ok(b24["mean"] >= 0.9), "table1.json")] if b24 else []),
+        *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
+           ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
         ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())

@@ -59,12 +59,13 @@ def main():
     for text in filter(None, args.variants.split(";")):
         if text in rows:
             continue
-        cfg = replace(base, **parse_overrides(text))
+        overrides = parse_overrides(text)
+        cfg = replace(base, **overrides)
         evlp.set_seed(cfg.seed)
         t0 = time.perf_counter()
         pol, m = evlp.train_policy(cfg, cfg.policy, D, probe=lambda p: evlp.policy_metrics(p, V, cfg))
         pol.eval()
-        row = {"overrides": parse_overrides(text), "policy_steps": cfg.policy_steps, "seconds": time.perf_counter() - t0,
+        row = {"overrides": overrides, "policy_steps": cfg.policy_steps, "seconds": time.perf_counter() - t0,
                **evlp.policy_metrics(pol, V, cfg), "curve": [(s, c["pick_acc"], c["place_acc"]) for s, c in m["heldout_curve"]]}
         if cfg.policy == "multimodal":
             row["words_only"] = words_only(pol, V, cfg)
