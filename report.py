@@ -512,7 +512,8 @@ def word_policy(r):
 LANGUAGE_POLICY = ("Table 1's language planner (w/o Gen) at today's default, reused whole from table1_lr1e3, against the same "
                    "planner (its three planner stages shared) with a word-only policy trained 3x as long (3,600 steps), and "
                    "table 1's EVLP RSFT planner with its multimodal policy trained as long (`evlp_policy_x3`); not in the "
-                   "paper. Does a better word policy close the language planner's gap to EVLP (table 1: EVLP RSFT "
+                   "paper. The table also defines the visual planner (its planner stages from table 1) and the end-to-end "
+                   "CLIPort at 3,600 policy steps (`visual_policy_x3`, `end_to_end_x3`): a system without a row has not run yet. Does a better word policy close the language planner's gap to EVLP (table 1: EVLP RSFT "
                    "0.145 +- 0.015), and does EVLP gain as much from the same budget? ")
 
 

@@ -81,10 +81,12 @@ for table in TABLES:   # every table trained before the semantic warmup became 1
 for table in ("table1", "ablations"):   # tables 1 and 3 at today's default: the b12 tables without the two pins
     TABLES[f"{table}_lr1e3"] = {system: {k: v for k, v in o.items() if k not in ("sem_warmup", "lr")}
                                 for system, o in TABLES[f"{table}_b12"].items()}
-TABLES["language_policy"] = {  # not in the paper: table 1's language planner with a word-only policy trained 3x as long
+TABLES["language_policy"] = {  # not in the paper: table 1's systems (first the language planner) with their policies trained 3x as long
     "language_planner": TABLES["table1_lr1e3"]["language_planner"],
     "language_policy_x3": {**TABLES["table1_lr1e3"]["language_planner"], "policy_steps": 3600},
     "evlp_policy_x3": {**TABLES["table1_lr1e3"]["evlp_rsft"], "policy_steps": 3600},   # ... and EVLP's multimodal one
+    "visual_policy_x3": {**TABLES["table1_lr1e3"]["visual_planner"], "policy_steps": 3600},   # ... the image-goal one
+    "end_to_end_x3": {**TABLES["table1_lr1e3"]["end_to_end"], "policy_steps": 3600},   # ... and the end-to-end CLIPort
 }
 AT_DEFAULT = ("table1_lr1e3", "ablations_lr1e3", "language_policy")   # the tables trained at today's default config
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
@@ -96,7 +98,8 @@ SHARES = {  # system -> stages it takes from the reference because they are trai
     **{s: ("long_rsft/policy_multimodal.pt",) for s in ("long_qxt", "long_half_lr")},   # the policy does not depend on the planner
     "pre1200_sft400": ("pretrain_x3/planner_pretrain.pt",),
     "language_policy_x3": ("planner_pretrain.pt", "planner_sft.pt", "planner_sft_more.pt"),   # the same planner
-    "evlp_policy_x3": tuple(f"table1_lr1e3:evlp_rsft/planner_{s}.pt" for s in ("pretrain", "sft", "rsft")),
+    **{f"{s}_policy_x3": tuple(f"table1_lr1e3:{p}/planner_{t}.pt" for t in ("pretrain", "sft", "rsft"))   # table 1's planners
+       for s, p in (("evlp", "evlp_rsft"), ("visual", "visual_planner"))},
     "long_pre3": ("vision:pretrain_x3/planner_pretrain.pt", "long_rsft/policy_multimodal.pt", "long_half_lr/policy_multimodal.pt"),
     "long_pre3_hn": ("vision:sem_hardneg_x2/semantic.pt", "long_pre3/policy_multimodal.pt", "long_rsft/policy_multimodal.pt"),
     "batch12_hn": ("vision:sem_hardneg_x2/semantic.pt", "batch12/policy_multimodal.pt"),

@@ -1001,6 +1001,9 @@ def test_tables_share_a_stage_only_when_it_would_train_identically():
     assert not any(f.startswith("policy") for _, f in x3)
     evlp_x3 = share("language_policy", "evlp_policy_x3")   # EVLP RSFT's planner from table 1's run at that seed
     assert ("table1_lr1e3_s0_evlp_rsft", "planner_rsft.pt") in evlp_x3 and not any(f.startswith("policy") for _, f in evlp_x3)
+    visual_x3 = share("language_policy", "visual_policy_x3")   # ... and the visual planner's, subgoal images only
+    assert ("table1_lr1e3_s0_visual_planner", "planner_rsft.pt") in visual_x3 and not any(f.startswith("policy") for _, f in visual_x3)
+    assert not any(f.startswith(("planner", "policy")) for _, f in share("language_policy", "end_to_end_x3"))   # no planner
 
 
 def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_path):
