@@ -159,7 +159,13 @@ ABLATIONS = ("On the batch-24 schedule (the default until session 22, `BATCH24`)
              "(the AMD EPYC machine; C: session 2's machine), seed 1 the batch-24 default "
              "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`; seed 2 has only A_full, also Intel: the vision "
              "table's seed-2 base). ")
-ABLATIONS_B12 = ("On the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, "
+ABLATIONS_LR1E3 = ("At today's default config (`TABLES[\"ablations_lr1e3\"]` in tables.py: ablations_b12's systems without its two "
+                   "pins, the planner's peak LR 2e-3 and the 3% semantic warmup), on the AMD EPYC. A_full is each seed's default run "
+                   "reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26) and F_wo_rl table 1's evlp_sft (the same config); "
+                   "G_rl_only starts from A_full's pretraining, the others train their own planner stages on A_full's demos, "
+                   "tokenizer, semantic encoder and policy. Filled over sessions (resumable): a system with fewer seeds has not "
+                   "run at the others yet; rows trained while the job was paused count the pause in their seconds. ")
+ABLATIONS_B12 = ("The README's tables 3 and 4 until session 31, on the default config's schedule (batch 12: 800 pretraining, 3,600 SFT, "
                  "400 RSFT / SFT-more and 1,200 policy steps), all on the Intel Xeon. A_full and F_wo_rl are the budget table's "
                  "batch12 and batch12_sft runs, reused whole; G_rl_only starts from A_full's pretraining, the others train "
                  "their own planner stages on A_full's demos, tokenizer, semantic encoder and policy. ")
@@ -729,6 +735,8 @@ def targets():
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
     quick, loc, intel = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json"), load("pipeline_default_intel.json")
+    again = load("pipeline_default_amd31.json")   # the same config and seed from scratch in session 31, another AMD host
+    same = again is not None and again["stages"] == st and again["eval"] == ev
     today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # today's default config at seeds 0, 1, 2
     today = today if all(today) else []
     new = [r["eval"]["sr_mean"] for r in today]
@@ -736,6 +744,9 @@ def targets():
     lp = loc["stages"]["planner_pretrain"] if loc else None
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
+        *([("... the same run repeated from scratch in session 31 (`python evlp.py --name default_amd31`"
+            + (", every measurement bit-identical" if same else "") + ")", "<= 1200 s", f"{again['seconds']['total']:.0f} s",
+            ok(again["seconds"]["total"] <= 1200), "pipeline_default_amd31.json")] if again else []),
         *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
             ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
@@ -791,7 +802,8 @@ def report():
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
-             section(lambda r: ablations(r, "ablations_b12.json", "Ablations, tables 3 and 4", ABLATIONS_B12), "ablations_b12.json"),
+             section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
+                     "ablations_lr1e3.json"),
              section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
              section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
@@ -800,6 +812,8 @@ def report():
                section(lambda r: table1(r, "table1_b12.json", "Table 1 analog at the planner's peak LR 2e-3", TABLE1_B12),
                        "table1_b12.json"),
                section(lambda r: table1(r, "table1.json", "Table 1 analog on the batch-24 schedule", TABLE1_B24), "table1.json"),
+               section(lambda r: ablations(r, "ablations_b12.json", "Ablations at the planner's peak LR 2e-3", ABLATIONS_B12),
+                       "ablations_b12.json"),
                section(lambda r: ablations(r, "ablations.json", "Ablations on the batch-24 schedule"), "ablations.json"),
                section(lambda r: pipeline(r, "pipeline_default_semwarm3.json", "The default before the semantic warmup moved",
                                           PIPELINE_W3), "pipeline_default_semwarm3.json"),
