@@ -518,8 +518,9 @@ def word_policy(r):
 LANGUAGE_POLICY = ("Table 1's language planner (w/o Gen) at today's default, reused whole from table1_lr1e3, against the same "
                    "planner (its three planner stages shared) with a word-only policy trained 3x as long (3,600 steps), and "
                    "table 1's EVLP RSFT planner with its multimodal policy trained as long (`evlp_policy_x3`); not in the "
-                   "paper. The table also defines the visual planner (its planner stages from table 1) and the end-to-end "
-                   "CLIPort at 3,600 policy steps (`visual_policy_x3`, `end_to_end_x3`): a system without a row has not run yet. Does a better word policy close the language planner's gap to EVLP (table 1: EVLP RSFT "
+                   "paper. The visual planner (its planner stages from table 1) and the end-to-end CLIPort at 3,600 policy steps "
+                   "(`visual_policy_x3`, `end_to_end_x3`, session 31) ask whether table 1's order holds at the longer policy "
+                   "budget; they have fewer seeds so far (resumable). Does a better word policy close the language planner's gap to EVLP (table 1: EVLP RSFT "
                    "0.145 +- 0.015), and does EVLP gain as much from the same budget? ")
 
 
@@ -849,7 +850,7 @@ def report():
                *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(word_policy, "word_policy.json"),
-               section(lambda r: table1(r, "language_policy.json", "Longer policies: the language planner's and EVLP's",
+               section(lambda r: table1(r, "language_policy.json", "Longer policies: table 1's systems at 3x the policy steps",
                                         LANGUAGE_POLICY), "language_policy.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
