@@ -44,6 +44,7 @@ BOWL_R = 5.5 / 64                           # bowl ring radius; a block whose pl
 ZONE = 15 / 64                              # zone side
 STAY_TOL = 0.03                             # an object "stays put" if it moved less than this
 MARGIN = 0.012                              # clearance the oracle keeps around objects when it picks a free spot
+MAX_OBJECTS = 12                            # movable objects a scene may hold (the samplers draw at most 10)
 
 THIRD = 1 / 3
 CELLS = {  # the table as a 3x3 grid: (x0, y0, x1, y1)
@@ -658,6 +659,15 @@ class BlockWorldEnv(gym.Env):
             parts.append(f"{o.name} {where}")
         return " and ".join(parts)
 
+    def visible_objects(self):
+        """Names and drawn centres (table coordinates) of the movable objects nothing rests on, padded to
+        MAX_OBJECTS with "" / 0: the pairs a region-level image-text loss reads (not in the paper)."""
+        shift = max(1, self.image_size // 32) / self.image_size   # render() draws level l offset up-left by l shifts
+        top = [o for j, o in enumerate(self.objects) if o.movable and not self._above(j)]
+        names = [o.name for o in top] + [""] * (MAX_OBJECTS - len(top))
+        xy = [(o.x - o.level * shift, o.y - o.level * shift) for o in top] + [(0.0, 0.0)] * (MAX_OBJECTS - len(top))
+        return names, np.array(xy, np.float32)
+
     def _bowl_of(self, j):
         while self.objects[j].support is not None:
             j = self.objects[j].support
@@ -1030,9 +1040,10 @@ def random_move(env, rng):
 def collect(tasks, episodes, seed=0, image_size=64, progress=False):
     """Oracle demonstrations: `episodes` per task, episode e of a task seeded `seed + 2 e` (train seeds
     are even from 0, test seeds odd from 10001). Returns a dict of numpy arrays, one row per transition:
-    task, instruction, x_t, action, x_next, pick, place, episode, step, caption (describe() of x_t)."""
+    task, instruction, x_t, action, x_next, pick, place, episode, step, caption (describe() of x_t),
+    obj_name, obj_xy (visible_objects() of x_t)."""
     rows = {k: [] for k in ("task", "instruction", "x_t", "action", "x_next", "pick", "place", "episode", "step",
-                            "caption")}
+                            "caption", "obj_name", "obj_xy")}
     tasks = [tasks] if isinstance(tasks, str) else list(tasks)
     it = [(t, e) for t in tasks for e in range(episodes)]
     if progress:
@@ -1046,10 +1057,10 @@ def collect(tasks, episodes, seed=0, image_size=64, progress=False):
             if step is None:
                 break
             text, pick, place = step
-            caption = env.describe()
+            scene = (env.describe(), *env.visible_objects())
             nxt, _, term, trunc, _ = env.step(np.array([*pick, *place], np.float32))
             for k, v in zip(rows, (task, info["instruction"], obs["image"], text, nxt["image"], pick, place, n, t,
-                                   caption)):
+                                   *scene)):
                 rows[k].append(v)
             obs = nxt
             if term or trunc:
@@ -1057,6 +1068,7 @@ def collect(tasks, episodes, seed=0, image_size=64, progress=False):
     out = {k: np.array(v) for k, v in rows.items()}
     if len(rows["x_t"]) == 0:
         out["x_t"] = out["x_next"] = np.zeros((0, image_size, image_size, 3), np.uint8)
+        out["obj_name"], out["obj_xy"] = np.zeros((0, MAX_OBJECTS), "<U1"), np.zeros((0, MAX_OBJECTS, 2), np.float32)
     out["pick"], out["place"] = out["pick"].astype(np.float32), out["place"].astype(np.float32)
     return out
 

@@ -71,6 +71,7 @@ class Config:
     sem_lr: float = 2e-3            # peak learning rate
     sem_warmup: float = 0.1         # warmup, a fraction of the steps (0.03 until session 23 stalled at some seeds)
     sem_hard_negatives: bool = False  # not in the paper: captions with one letter / colour word swapped as extra negatives
+    sem_region_weight: float = 0.0  # not in the paper: > 0 adds region_siglip_loss (each object's feature vs its name)
     # planner
     group: int = 2                  # g: one planner image position = g x g tokenizer tokens (adapter stride too)
     adapter_kernel: int = 0         # conv-pooling adapter kernel in tokens: 0 = g; > g also sees the neighbours
@@ -186,7 +187,7 @@ class Vocab:
 
 
 VOCAB = Vocab()
-L_INSTR, L_ACT, L_CAPTION = 14, 15, 96   # max words (+eos) of an instruction, an action and a caption
+L_INSTR, L_ACT, L_CAPTION, L_NAME = 14, 15, 96, 4   # max words (+eos) of an instruction, an action, a caption, a name
 QUERY = 99   # segment kind of the one-pass query block (block_mask)
 
 # ----------------------------------------------------------------------------- LFQ tokenizer (Sec. 2.1)
@@ -340,10 +341,17 @@ class SemanticEncoder(nn.Module):
         self.text = nn.ModuleList([Block(embed, 4) for _ in range(2)])
         self.txt_proj = nn.Linear(embed, embed)
         self.t, self.b = nn.Parameter(torch.tensor(math.log(10.0))), nn.Parameter(torch.tensor(-10.0))
+        if cfg.sem_region_weight:   # created last, so the rest initializes as without it
+            self.region_proj = nn.Linear(c, embed)
+            self.t_region, self.b_region = nn.Parameter(torch.tensor(math.log(10.0))), nn.Parameter(torch.tensor(-10.0))
 
-    def embed_image(self, x):                    # (B, 3, S, S) -> (B, E), unit norm
-        h = self.features(x * 2 - 1)
-        return F.normalize(self.img_proj(F.adaptive_avg_pool2d(F.gelu(h), 3).flatten(1)), dim=-1)
+    def embed_image(self, x, xy=None):           # (B, 3, S, S) -> (B, E), unit norm; with xy (B, M, 2) also (B, M, E)
+        h = F.gelu(self.features(x * 2 - 1))                                   # (B, c, S/f, S/f)
+        img = F.normalize(self.img_proj(F.adaptive_avg_pool2d(h, 3).flatten(1)), dim=-1)
+        if xy is None:
+            return img
+        at = F.grid_sample(h, xy[:, :, None] * 2 - 1, align_corners=False)[..., 0].transpose(1, 2)   # (B, M, c)
+        return img, F.normalize(self.region_proj(at), dim=-1)
 
     def embed_text(self, ids):                   # (B, L) word ids -> (B, E), unit norm
         valid = ids != VOCAB.pad
@@ -355,12 +363,25 @@ class SemanticEncoder(nn.Module):
         return F.normalize(self.txt_proj(h), dim=-1)
 
 
-def siglip_loss(img_emb, txt_emb, t, b):
+def siglip_loss(img_emb, txt_emb, t, b, match=None):
     """SigLIP: -mean log sigmoid(z_ij * (t <x_i, y_j> + b)), z_ij = +1 on matching pairs, -1 otherwise.
-    txt_emb (M >= B rows): text j < B belongs to image j; rows past B are extra negatives for every image."""
+    txt_emb (M >= B rows): text j < B belongs to image j; rows past B are extra negatives for every image.
+    match (B, M) bool, if given, marks the matching pairs instead."""
     logits = img_emb @ txt_emb.T * t.exp() + b                                   # (B, M)
-    labels = 2 * torch.eye(*logits.shape, device=logits.device) - 1
-    return -F.logsigmoid(labels * logits).sum() / len(logits)
+    match = torch.eye(*logits.shape, device=logits.device) if match is None else match.float()
+    return -F.logsigmoid((2 * match - 1) * logits).sum() / len(logits)
+
+
+def region_siglip_loss(sem, x, xy, names):
+    """Not in the paper: SigLIP between the feature at each object's centre and the object's name, so that the
+    frozen encoder's tokens say which tile (letter, colour) lies under them, as a web-pretrained SigLIP's can
+    (dense image-text pretraining, e.g. RegionCLIP, Zhong et al. 2022). x (B, 3, S, S); xy (B, M, 2) centres;
+    names (B, M, L) word ids, all padding where there is no object. Returns (global embeddings, loss)."""
+    img, reg = sem.embed_image(x, xy)
+    valid = names[..., 0] != VOCAB.pad                                           # (B, M)
+    uniq, which = torch.unique(names[valid], dim=0, return_inverse=True)         # each distinct name once
+    match = which[:, None] == torch.arange(len(uniq), device=x.device)[None]      # (R, U)
+    return img, siglip_loss(reg[valid], sem.embed_text(uniq), sem.t_region, sem.b_region, match)
 
 
 _LETTER_IDS = torch.tensor([VOCAB.stoi[c] for c in envs.LETTERS])
@@ -910,6 +931,14 @@ def _encode_texts(texts, length, truncate=False):
     return torch.tensor(out, dtype=torch.long)
 
 
+def _object_names(demos):
+    """visible_objects() rows -> {"obj_name": (n, M, L_NAME) word ids, all padding where there is no object,
+    "obj_xy": (n, M, 2)}."""
+    names = demos["obj_name"]
+    ids = _encode_texts(names.ravel(), L_NAME).view(*names.shape, L_NAME)
+    return {"obj_name": ids * torch.from_numpy(names != "")[..., None], "obj_xy": torch.from_numpy(demos["obj_xy"])}
+
+
 def to_tensors(demos):
     """envs.collect arrays -> torch tensors used by every stage (frames in [0, 1], word ids)."""
     img = lambda a: torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255
@@ -918,6 +947,7 @@ def to_tensors(demos):
             "act_in": torch.cat([torch.full((len(act), 1), VOCAB.bos), act[:, :-1]], 1),
             "instr": _encode_texts(demos["instruction"], L_INSTR),
             "caption": _encode_texts(demos["caption"], L_CAPTION, truncate=True),
+            **(_object_names(demos) if "obj_name" in demos else {}),   # demos collected since session 32
             "pick": torch.from_numpy(demos["pick"]).float(), "place": torch.from_numpy(demos["place"]).float(),
             "task": np.asarray(demos["task"]), "episode": np.asarray(demos["episode"])}
 
@@ -951,7 +981,7 @@ def per_family(hits, tasks):
 
 ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
     "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "head_bits"),
-    "semantic": ("image_size", "tok_down", "sem_dim"),
+    "semantic": ("image_size", "tok_down", "sem_dim", "sem_region_weight"),
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
                 "use_spatial", "ar", "query_from_image", "query_locality", "copy_logit"),
@@ -964,7 +994,7 @@ _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "la
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
     "tokenizer": ("seed", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
                   "commit_weight", "fg_weight"),
-    "semantic": ("seed", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives"),
+    "semantic": ("seed", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
     "planner_dagger": (*_LAST, "dagger_steps"),
     "policy": ("seed", "episodes", "batch", "policy_steps", "goal_dropout"),   # not the planner: tables share it
@@ -1156,12 +1186,19 @@ def train_semantic(cfg, D, probe=None):
     draw = _sampler(len(D["x_t"]), 64, cfg.seed + 1)
     swaps = torch.Generator().manual_seed(cfg.seed + 7)   # the hard negatives' own stream: the batches stay the same
 
+    if cfg.sem_region_weight and "obj_name" not in D:
+        raise ValueError("sem_region_weight needs demos with obj_name / obj_xy (collected since session 32): "
+                         "use a new --name")
+
     def step(s):
         i = draw()
-        caps = D["caption"][i]
+        caps, x = D["caption"][i], D["x_t"][i].to(cfg.device)
         if cfg.sem_hard_negatives:
             caps = torch.cat([caps, swap_one_word(caps, swaps)])
-        return siglip_loss(sem.embed_image(D["x_t"][i].to(cfg.device)), sem.embed_text(caps.to(cfg.device)), sem.t, sem.b)
+        if not cfg.sem_region_weight:
+            return siglip_loss(sem.embed_image(x), sem.embed_text(caps.to(cfg.device)), sem.t, sem.b)
+        img, region = region_siglip_loss(sem, x, D["obj_xy"][i].to(cfg.device), D["obj_name"][i].to(cfg.device))
+        return siglip_loss(img, sem.embed_text(caps.to(cfg.device)), sem.t, sem.b) + cfg.sem_region_weight * region
     _, curve = _loop(sem, cfg.sem_steps, cfg.sem_lr, "semantic", step, cfg, probe=probe and (lambda: probe(sem)),
                      warmup=cfg.sem_warmup)
     return sem, ({"heldout_curve": curve} if probe else {})
@@ -1192,9 +1229,19 @@ def semantic_metrics(sem, V, cfg, n=64, trials=20):
                                for i in range(0, len(c), 256)]).cpu()
     wins, letter = sim(caps) > sim(swapped), torch.isin(caps, _LETTER_IDS).any(1)
     rate = lambda rows: float(wins[rows].float().mean()) if rows.any() else None
-    return {"heldout_tasks": len(own), "retrieval_top1": top1(mixed), "candidates": min(n, len(caps)),
-            "retrieval_top1_same_task": top1(own),
-            "swap_letter_rejected": rate(letter), "swap_colour_rejected": rate(~letter)}
+    out = {"heldout_tasks": len(own), "retrieval_top1": top1(mixed), "candidates": min(n, len(caps)),
+           "retrieval_top1_same_task": top1(own),
+           "swap_letter_rejected": rate(letter), "swap_colour_rejected": rate(~letter)}
+    if hasattr(sem, "region_proj") and "obj_name" in V:   # the feature at an object's centre -> its name, of every name
+        valid = V["obj_name"][..., 0] != VOCAB.pad
+        reg = torch.cat([sem.embed_image(V["x_t"][i:i + 256].to(cfg.device), V["obj_xy"][i:i + 256].to(cfg.device))[1]
+                         for i in range(0, len(caps), 256)])[valid.to(cfg.device)]
+        uniq, which = torch.unique(V["obj_name"][valid], dim=0, return_inverse=True)
+        hit = (reg @ sem.embed_text(uniq.to(cfg.device)).T).argmax(1).cpu() == which
+        tile = torch.isin(V["obj_name"][valid], _LETTER_IDS).any(1)
+        out.update(region_top1=float(hit.float().mean()), region_top1_letters=float(hit[tile].float().mean()),
+                   region_names=len(uniq))
+    return out
 
 
 def add_image_targets(D, tok, cfg):
@@ -1389,7 +1436,7 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
                 if record is not None and expert is not None:
                     x_next = copy.deepcopy(e).step(np.array([*expert[1], *expert[2]], np.float32))[0]["image"]
                     for k, v in zip(record, (task, e.instruction, obs[i], expert[0], x_next, expert[1], expert[2],
-                                             i, e.steps, e.describe())):
+                                             i, e.steps, e.describe(), *e.visible_objects())):
                         record[k].append(v)
                 if picks is None:
                     try:

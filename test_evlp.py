@@ -321,6 +321,23 @@ def test_collect_roundtrip_and_episode_split(tmp_path):
         assert d["action"][k].startswith("pick the ")
 
 
+def test_visible_objects_name_each_top_object_at_its_drawn_centre():
+    """visible_objects(): the movable objects nothing rests on, at the pixel render() draws them (stacked ones
+    sit up-left by one shift per level), padded to MAX_OBJECTS; the block underneath a stack is left out."""
+    env = envs.make("stack-all").unwrapped
+    env.reset(seed=0)
+    a, b = env.objects[0], env.objects[1]
+    env.move((a.x, a.y), (b.x, b.y))
+    names, xy = env.visible_objects()
+    img, S = env.render(), env.image_size
+    assert len(names) == envs.MAX_OBJECTS and xy.shape == (envs.MAX_OBJECTS, 2) and "" in names
+    top = [o for j, o in enumerate(env.objects) if o.movable and not env._above(j)]
+    assert names[:len(top)] == [o.name for o in top] and set(names[len(top):]) == {""}
+    assert b.name not in names and a.level == 1                                # the covered block is not visible
+    for o, (x, y) in zip(top, xy):
+        assert tuple(img[int(y * S), int(x * S)]) in (envs.COLORS[o.color], envs.INK)
+
+
 def test_make_rejects_bad_arguments():
     with pytest.raises(KeyError, match="unknown task"):
         envs.make("juggle")
@@ -685,6 +702,45 @@ def test_siglip_loss_with_extra_negatives_matches_a_naive_loop():
     naive = -sum(torch.nn.functional.logsigmoid((1.0 if i == j else -1.0) * (img[i] @ txt[j] * t.exp() + b))
                  for i in range(4) for j in range(7)) / 4
     assert torch.allclose(evlp.siglip_loss(img, txt, t, b), naive)
+
+
+def test_siglip_loss_with_a_match_matrix_counts_every_duplicate_name_as_positive():
+    img, txt = (torch.nn.functional.normalize(torch.randn(n, 16), dim=-1) for n in (5, 3))
+    match = torch.tensor([[1, 0, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1], [0, 1, 0]], dtype=torch.bool)
+    t, b = torch.tensor(np.log(10.0), dtype=torch.float32), torch.tensor(-10.0)
+    naive = -sum(torch.nn.functional.logsigmoid((1.0 if match[i, j] else -1.0) * (img[i] @ txt[j] * t.exp() + b))
+                 for i in range(5) for j in range(3)) / 5
+    assert torch.allclose(evlp.siglip_loss(img, txt, t, b, match), naive)
+    assert torch.equal(evlp.siglip_loss(img[:3], txt, t, b), evlp.siglip_loss(img[:3], txt, t, b, torch.eye(3, 3) > 0))
+
+
+def test_region_loss_pairs_each_object_feature_with_its_name_and_training_names_the_tiles():
+    """region_siglip_loss reads the feature at each object's centre (padding rows ignored) against each distinct
+    name once; a few steps of it on a handful of frames name their objects better than chance."""
+    d = envs.collect(["alphabetical"], 2, seed=0)
+    D = evlp.to_tensors(d)
+    names = D["obj_name"]
+    assert names.shape == (len(d["x_t"]), envs.MAX_OBJECTS, evlp.L_NAME)
+    assert ((names == evlp.VOCAB.pad).all(-1) == torch.from_numpy(d["obj_name"] == "")).all()
+    assert evlp.VOCAB.decode(names[0, 0].tolist()) == d["obj_name"][0, 0]
+    cfg = tiny_cfg(sem_region_weight=1.0)
+    torch.manual_seed(0)
+    sem = evlp.SemanticEncoder(cfg)
+    with pytest.raises(AttributeError):
+        evlp.SemanticEncoder(tiny_cfg()).region_proj
+    _, loss = evlp.region_siglip_loss(sem, D["x_t"][:4], D["obj_xy"][:4], names[:4])
+    moved = D["obj_xy"][:4].clone()
+    moved[names[:4, :, 0] == evlp.VOCAB.pad] = 0.9                              # padding rows: anywhere, no effect
+    assert torch.allclose(loss, evlp.region_siglip_loss(sem, D["x_t"][:4], moved, names[:4])[1])
+    opt = torch.optim.Adam(sem.parameters(), lr=3e-3)
+    for _ in range(60):
+        opt.zero_grad()
+        evlp.region_siglip_loss(sem, D["x_t"], D["obj_xy"], names)[1].backward()
+        opt.step()
+    m = evlp.semantic_metrics(sem.eval(), D, cfg)
+    assert m["region_names"] > 5 and m["region_top1"] > 2.0 / m["region_names"]
+    with pytest.raises(ValueError, match="obj_name"):
+        evlp.train_semantic(cfg, {k: v for k, v in D.items() if not k.startswith("obj_")})
 
 
 def test_swap_one_word_changes_one_letter_or_colour_word_into_another():
