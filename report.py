@@ -76,6 +76,9 @@ def pipeline(r, name="pipeline_default.json", title="The main job", intro=""):
            row("", "codebook perplexity / codes used", f"{tok['perplexity']:.1f} / {tok['codes_used']}", f"of 2^{r['config']['tok_bits']}"),
            row("SigLIP stand-in", "frame -> caption top-1 of 64 random / 64 of its own task",
                f"{f(st['semantic']['retrieval_top1'])} / {f(st['semantic'].get('retrieval_top1_same_task'))}", "aim 0.90"),
+           *([row("", "object centre -> its name, top-1 of every name (all / letter tiles)",
+                  f"{f(st['semantic']['region_top1'])} / {f(st['semantic']['region_top1_letters'])}",
+                  f"{st['semantic']['region_names']} names")] if "region_top1" in st["semantic"] else []),
            row("IDM + FDM pretraining", "IDM exact action (teacher-forced)", f(pre.get("idm_exact")),
                f"most frequent action {f(pre.get('idm_most_frequent_baseline'))}"),
            row("", "FDM next-frame PSNR / sub-token accuracy", f"{f(pre.get('fdm_psnr'), 2)} dB / {f(pre.get('fdm_token_acc'))}",
@@ -212,6 +215,16 @@ PIPELINE_ET01 = ("Today's default (peak LR 1e-3) with the LFQ entropy temperatur
                  "at seed 0 on the same demos and semantic encoder) only the tokenizer, and through it the spatial "
                  "encoder's start and the planner's image targets, differ. Its stage seconds are not a measurement: the "
                  "tokenizer stage was paused ~5 minutes while CI ran. ")
+PIPELINE_REGSEM = ("Today's default with the region-level SigLIP loss for the semantic stand-in (`--sem_region_weight 1`, not "
+                   "in the paper, session 32): besides the caption loss, every semantic step pairs the feature at each visible "
+                   "object's drawn centre with the object's name (\"pink letter B\", \"small red block\"; `region_siglip_loss`), "
+                   "the dense image-text knowledge a web-pretrained SigLIP brings and this stand-in lacked (today's default rejects a "
+                   "caption with one letter swapped in 0.57-0.61 of held-out frames over seeds 0-2, chance 0.5; a linear probe "
+                   "reads a tile's letter from its features in 0.44, `letter_probe.py --run lr1e3_amd25`). Seed 0, AMD EPYC, its tokenizer copied from "
+                   "runs/default (the same config and seed; its demos were collected again, bit for bit the default's plus the "
+                   "objects' names and centres), so against the main job above (today's default at seed 0) only the semantic "
+                   "encoder differs, and through it the planner's frozen features. Its semantic stage shared the CPU with a "
+                   "short test run (its seconds are not a measurement); the later stages ran alone. ")
 PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
                  "machine (`pipeline(Config(), until=\"semantic\")`, the default's first stages) and trains 400 steps: the "
                  "default, whose spatial encoder (a copy of the tokenizer's encoder) is fine-tuned with the planner; "
@@ -641,6 +654,12 @@ LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.
             "stage seconds are not a measurement: they were paused while other commands ran. The 2e-3 runs trained at "
             "the default of their day; since session 27 (this table's third pair) the default is 1e-3, so at later "
             "commits their commands need `--lr 2e-3`.")
+REG_PAIRS = (("lr1e3_amd25", "regsem_s0"), ("lr1e3_s1_amd26", "regsem_s1"), ("lr1e3_s2_amd26", "regsem_s2"))
+REG_SEEDS = ("Today's default (the lr1e3 runs of the LR table above) against `--sem_region_weight 1`, seed for seed on the AMD: "
+             "`python evlp.py --name regsem_sS --seed S --sem_region_weight 1` for S = 0, 1, 2 (session 32), each with its "
+             "partner's tokenizer copied into its run directory (the same config and seed; the demos collected again, "
+             "bit for bit the partner's plus the objects' names and centres). Only the semantic encoder, and through it "
+             "the planner's frozen features, differs. Stage seconds are not a measurement (another job was paused beside them).")
 ET_SEEDS = ("Today's default (the lr1e3 runs of the section above) against `--entropy_temp 0.1`, seed for seed on the AMD: "
             "`python evlp.py --name et01_sS_amd28 --seed S --entropy_temp 0.1` for S = 1, 2 (session 28, on its partner's "
             "demos and semantic encoder, copied: neither depends on the tokenizer) and et01_amd27 at seed 0 (section above). "
@@ -661,7 +680,7 @@ def paired_seeds(title, pairs, field, intro):
                   "closed-loop SR", *FAMILIES)]
     by_value = {}
     for r in (r for p in pairs for r in p[:2]):
-        c, st, ev = r["config"], r["stages"], r["eval"]
+        c, st, ev = {field: 0.0, **r["config"]}, r["stages"], r["eval"]   # a field added later: its default (0 = off)
         by_value.setdefault(c[field], []).append(ev["sr_mean"])
         out.append(row(c["name"], c["seed"], c[field], f(st["tokenizer"]["psnr"], 2),
                        f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
@@ -828,6 +847,9 @@ def report():
                section(lambda r: pipeline(r, "pipeline_et01_amd27.json", "A softer LFQ entropy temperature in the whole pipeline",
                                           PIPELINE_ET01), "pipeline_et01_amd27.json"),
                paired_seeds("The softer LFQ entropy temperature", ET_PAIRS, "entropy_temp", ET_SEEDS),
+               section(lambda r: pipeline(r, "pipeline_regsem_s0.json", "A semantic stand-in that names each object",
+                                          PIPELINE_REGSEM), "pipeline_regsem_s0.json"),
+               paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
                                        BENCH_INTEL), "bench.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
@@ -838,7 +860,7 @@ def report():
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
                section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
                last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
-               *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train")]),
+               *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train", "_regsem")]),
                section(letter_probe, "letter_probe.json"),
                section(pretrain_signal, "pretrain_signal.json"),
                section(lambda r: pretrain_signal(r, "pretrain_copy.json", "What keeps the FDM from reading x_t?", PRETRAIN_COPY),
