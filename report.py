@@ -695,6 +695,29 @@ def paired_seeds(title, pairs, field, intro):
     return out
 
 
+def oracle_actor(r, name="oracle_actor_regsem.json", pairs=REG_PAIRS, intro=""):
+    """Planner + oracle actor on plain pipeline runs (experiments/oracle_actor.py), paired seed for seed."""
+    runs = r["runs"]
+    out = [f"### Their words executed by the oracle actor: `{r['command']}` (`results/{name}`)", intro
+           + f"Measured on {machine(r)}. The runs' planners, their greedy words grounded by `env.ground` on the pipeline's "
+           "test episodes (50 per task); the learned-policy SR is the pipeline's own.", "",
+           header("run", *FAMILIES, "oracle-actor SR", "LA valid", "learned-policy SR")]
+    for a, b in pairs:
+        for n in (a, b):
+            if n in runs:
+                o = runs[n]["oracle_actor"]
+                out.append(row(n, *(f(o["sr_family"][x], 2) for x in FAMILIES), f(o["sr_mean"]), f(o["valid"]),
+                               f(runs[n]["learned_policy"]["sr_mean"])))
+    done = [(runs[a], runs[b]) for a, b in pairs if a in runs and b in runs]
+    if len(done) > 1:
+        diff = lambda k: [y[k]["sr_mean"] - x[k]["sr_mean"] for x, y in done]
+        out += ["", "Paired differences (second run of each pair minus the first): oracle actor "
+                f"{statistics.mean(diff('oracle_actor')):+.3f} +- {statistics.pstdev(diff('oracle_actor')):.3f} (per seed "
+                + " / ".join(f"{g:+.3f}" for g in diff("oracle_actor")) + "), learned policy "
+                f"{statistics.mean(diff('learned_policy')):+.3f} +- {statistics.pstdev(diff('learned_policy')):.3f}."]
+    return out
+
+
 def bench(r, name="bench.json", title="Sampling efficiency and throughput", intro=""):
     k, n = r["scaling_k"], r["scaling_n"]
     ratio_8 = f"{r['ar_over_onepass_8']:.1f}x (target >= 20) with the K sequences batched"
@@ -850,6 +873,7 @@ def report():
                section(lambda r: pipeline(r, "pipeline_regsem_s0.json", "A semantic stand-in that names each object",
                                           PIPELINE_REGSEM), "pipeline_regsem_s0.json"),
                paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
+               section(oracle_actor, "oracle_actor_regsem.json"),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
                                        BENCH_INTEL), "bench.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
