@@ -403,6 +403,25 @@ def letter_probe(r):
     return out
 
 
+def letter_sft(r):
+    """experiments/letter_sft.py: the letter families' SFT budget alone (and more demos) against the run's own SFT."""
+    out = [f"### Letters: read, or memorized? `experiments/letter_sft.py` (`results/letter_sft.json`)",
+           f"Measured on {machine(r)}. From the run's own IDM + FDM pretrained planner, the pipeline's SFT stage (same steps, "
+           "batch and schedule) on the letter families' training demos only (shape, orders, spell), against the run's own "
+           "SFT planner (all 20 tasks). Greedy plans on held-out and on training states of the letter tasks (exact; names a "
+           "tile that is on the table; the right letter; train rows: the letter families' training transitions), and the closed loop on the 9 letter tasks' test episodes (50 each) "
+           "with the oracle actor executing the words. Each row's command is in the file.", "",
+           header("run", "planner", "demos per task", "train rows", "exact held-out / train", "on the table held-out / train",
+                  "right letter held-out / train", "oracle-actor SR", "LA valid")]
+    for run, v in r["runs"].items():
+        for k, x in v.items():
+            label = "SFT, all 20 tasks" if k == "all_tasks_sft" else "SFT, letter families only"
+            cell = lambda m: f"{f(x['heldout'][m]['all'], 2)} / {f(x['train'][m]['all'], 2)}"
+            out.append(row(run, label, x["episodes"], x["train_rows"], cell("exact"), cell("on_table"), cell("identity"),
+                           f(x["oracle_actor"]["sr_mean"]), f(x["oracle_actor"]["valid"])))
+    return out
+
+
 def pretrain_signal(r, name="pretrain_signal.json", title="Does dynamic pretraining beat trivial baselines?", intro=""):
     out = [f"### {title} `python experiments/pretrain_signal.py` (`results/{name}`)",
            "The IDM + FDM stage (Sec. 2.2) trained alone from a run's tokenizer and semantic encoder, measured on 256 held-out "
@@ -885,7 +904,7 @@ def report():
                section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
                last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
                *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train", "_regsem")]),
-               section(letter_probe, "letter_probe.json"),
+               section(letter_probe, "letter_probe.json"), section(letter_sft, "letter_sft.json"),
                section(pretrain_signal, "pretrain_signal.json"),
                section(lambda r: pretrain_signal(r, "pretrain_copy.json", "What keeps the FDM from reading x_t?", PRETRAIN_COPY),
                        "pretrain_copy.json"),

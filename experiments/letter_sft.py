@@ -75,7 +75,8 @@ def main():
     out = res["runs"].setdefault(args.run, {})
     if "all_tasks_sft" not in out:   # the run's own planner after SFT on all 20 tasks (same pretraining and steps)
         _, (tok, sem, model, _) = evlp.pipeline(cfg, progress=False, until="planner_sft")
-        out["all_tasks_sft"] = measure(f"{args.run} SFT (all tasks)", cfg, tok, model, T_raw, V_raw, tasks)
+        out["all_tasks_sft"] = {"episodes": cfg.episodes, "train_rows": len(T_raw["x_t"]),   # its letter-family rows
+                                **measure(f"{args.run} SFT (all tasks)", cfg, tok, model, T_raw, V_raw, tasks)}
 
     # the same pretrained planner, SFT on the letter families alone
     episodes = args.episodes or cfg.episodes
@@ -88,7 +89,8 @@ def main():
     t0 = evlp.time.perf_counter()
     loss = evlp.train_planner(cfg, model, T, "sft", steps)["loss"][-20:]
     v = measure(f"{args.run} SFT (letter families only, {episodes} episodes per task)", cfg, tok, model, T_raw, V_raw, tasks)
-    out[f"letter_only_sft_e{episodes}"] = {"command": res["command"], "episodes": episodes, "train_rows": len(T["x_t"]), "steps": steps,
+    key = f"letter_only_sft_e{episodes}" + (f"_steps{steps}" if steps != cfg.sft_steps else "")
+    out[key] = {"command": res["command"], "episodes": episodes, "train_rows": len(T["x_t"]), "steps": steps,
                                            "seconds": evlp.time.perf_counter() - t0, "loss": loss, **v}
     json.dump(res, open(args.out, "w"), indent=1)
 
