@@ -4,7 +4,9 @@ training demos' states instead: whether the planner fits what it was trained on.
 
 On held-out demo states (the oracle's next step is the truth), each greedy plan is split into its parts:
 does it parse, does it name an object that is on the table (the state's caption lists every object), the
-right object, its colour, its letter / size, and the right target. An object that is not on the table means
+right object, its colour, its letter / size, and the right target; and whether its letter / size and its colour
+each belong to some object on the table (both true while the object is not: it binds one object's colour to
+another's letter). An object that is not on the table means
 the planner cannot read the scene (which colour goes with which letter); a real but wrong object means it
 reads the scene and picks the wrong step.
 """
@@ -31,6 +33,16 @@ def parts(text):
     return {"colour": words[1], "identity": words[0], "object": m["obj"], "target": m["tgt"]}   # <size> <colour> block
 
 
+def scene_parts(caption):
+    """The movable objects of a describe() caption, as parts() gives an action's object (target left empty)."""
+    objs = []
+    for clause in str(caption).split(" and "):
+        w = clause.split()
+        if len(w) >= 3 and (w[1] == "letter" or w[2] == "block"):
+            objs.append(parts(f"pick the {' '.join(w[:3])} and place it in the top area"))
+    return [o for o in objs if o is not None]
+
+
 def word_errors(run, n=1024, split="heldout"):
     cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
     _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
@@ -38,7 +50,8 @@ def word_errors(run, n=1024, split="heldout"):
     raw = evlp.heldout_batch(T if split == "train" else V, n)   # the rows' texts; the planner sees them below
     b = evlp.to_tensors(raw)
     act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
-    rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target")}
+    rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target",
+                            "identity_on_table", "colour_on_table")}
     for a, truth, caption in zip(act.tolist(), raw["action"], raw["caption"]):
         pred, caption = evlp.VOCAB.decode(a), str(caption)
         p, t = parts(pred), parts(truth)
@@ -47,6 +60,10 @@ def word_errors(run, n=1024, split="heldout"):
         rows["on_table"].append(p is not None and p["object"] in caption)
         for k in ("object", "colour", "identity", "target"):
             rows[k].append(p is not None and p[k] == t[k])
+        # reading vs binding: is the named letter / size, and the named colour, on some object of the table?
+        scene = scene_parts(caption)
+        for k in ("identity", "colour"):
+            rows[f"{k}_on_table"].append(p is not None and any(o[k] == p[k] for o in scene))
     return {f"{split}_transitions": len(raw["task"]),
             **{k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}}
 
