@@ -380,10 +380,15 @@ def intel_summary(r):
 
 def word_errors(r, name="word_errors.json"):
     parts = ("exact", "on_table", "object", "colour", "identity", "target")
+    if all("identity_on_table" in v for v in r["runs"].values()):   # files written since session 33
+        parts += ("identity_on_table", "colour_on_table", "identity_on_table_chance")
     states = "training" if any("train_transitions" in v for v in r["runs"].values()) else "held-out"
     out = [f"### Which words are wrong: `{r['command']}` (`results/{name}`)",
            f"Greedy plans on {states} demo states (all 20 tasks) split into their parts: the whole action, an object that is on "
-           "the table at all, the right object, its colour, its letter / size, the right target.", "",
+           "the table at all, the right object, its colour, its letter / size, the right target"
+           + ("; whether its letter / size and its colour each belong to some object on the table, and the share of the "
+              "letters (sizes) on the table's tiles (blocks), i.e. how often a letter drawn at random would be there"
+              if "identity_on_table_chance" in parts else "") + ".", "",
            header("run", "family", *parts)]
     for run, v in r["runs"].items():
         for fam in ("all", *FAMILIES):
@@ -411,13 +416,13 @@ def letter_sft(r):
            "SFT planner (all 20 tasks). Greedy plans on held-out and on training states of the letter tasks (exact; names a "
            "tile that is on the table; the right letter; train rows: the letter families' training transitions), and the closed loop on the 9 letter tasks' test episodes (50 each) "
            "with the oracle actor executing the words. Each row's command is in the file.", "",
-           header("run", "planner", "demos per task", "train rows", "exact held-out / train", "on the table held-out / train",
+           header("run", "planner", "demos per task", "train rows", "SFT steps", "exact held-out / train", "on the table held-out / train",
                   "right letter held-out / train", "oracle-actor SR", "LA valid")]
     for run, v in r["runs"].items():
         for k, x in v.items():
             label = "SFT, all 20 tasks" if k == "all_tasks_sft" else "SFT, letter families only"
             cell = lambda m: f"{f(x['heldout'][m]['all'], 2)} / {f(x['train'][m]['all'], 2)}"
-            out.append(row(run, label, x["episodes"], x["train_rows"], cell("exact"), cell("on_table"), cell("identity"),
+            out.append(row(run, label, x["episodes"], x["train_rows"], x["steps"], cell("exact"), cell("on_table"), cell("identity"),
                            f(x["oracle_actor"]["sr_mean"]), f(x["oracle_actor"]["valid"])))
     return out
 

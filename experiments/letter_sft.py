@@ -76,6 +76,7 @@ def main():
     if "all_tasks_sft" not in out:   # the run's own planner after SFT on all 20 tasks (same pretraining and steps)
         _, (tok, sem, model, _) = evlp.pipeline(cfg, progress=False, until="planner_sft")
         out["all_tasks_sft"] = {"episodes": cfg.episodes, "train_rows": len(T_raw["x_t"]),   # its letter-family rows
+                                "steps": cfg.sft_steps,
                                 **measure(f"{args.run} SFT (all tasks)", cfg, tok, model, T_raw, V_raw, tasks)}
 
     # the same pretrained planner, SFT on the letter families alone

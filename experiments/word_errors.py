@@ -6,7 +6,7 @@ On held-out demo states (the oracle's next step is the truth), each greedy plan 
 does it parse, does it name an object that is on the table (the state's caption lists every object), the
 right object, its colour, its letter / size, and the right target; and whether its letter / size and its colour
 each belong to some object on the table (both true while the object is not: it binds one object's colour to
-another's letter). An object that is not on the table means
+another's letter), against the share of letters (sizes) on the table's tiles (blocks): a letter drawn at random. An object that is not on the table means
 the planner cannot read the scene (which colour goes with which letter); a real but wrong object means it
 reads the scene and picks the wrong step.
 """
@@ -51,7 +51,7 @@ def word_errors(run, n=1024, split="heldout"):
     b = evlp.to_tensors(raw)
     act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
     rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target",
-                            "identity_on_table", "colour_on_table")}
+                            "identity_on_table", "colour_on_table", "identity_on_table_chance")}
     for a, truth, caption in zip(act.tolist(), raw["action"], raw["caption"]):
         pred, caption = evlp.VOCAB.decode(a), str(caption)
         p, t = parts(pred), parts(truth)
@@ -64,6 +64,10 @@ def word_errors(run, n=1024, split="heldout"):
         scene = scene_parts(caption)
         for k in ("identity", "colour"):
             rows[f"{k}_on_table"].append(p is not None and any(o[k] == p[k] for o in scene))
+        # ... and how often a letter (size) drawn uniformly would be: the share of them on the table's tiles (blocks)
+        kind = [o for o in scene if (o["object"].split()[1] == "letter") == (t["object"].split()[1] == "letter")]
+        options = envs.LETTERS if t["object"].split()[1] == "letter" else envs.SIZES
+        rows["identity_on_table_chance"].append(len({o["identity"] for o in kind}) / len(options))
     return {f"{split}_transitions": len(raw["task"]),
             **{k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}}
 
