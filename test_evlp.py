@@ -420,6 +420,22 @@ def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patc
     assert shared["codes_used"] == 7 and shared["psnr"] < 20
 
 
+def test_word_errors_scene_parts_find_the_oracles_object_on_the_table_in_every_task(monkeypatch):
+    """word_errors.py's reading-vs-binding parts: the oracle's own step always names an object of its state's caption,
+    whose letter / size and colour are then on the table too; a tile that is not there is not found."""
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from word_errors import parts, scene_parts
+    for task in envs.TASKS:
+        env = envs.BlockWorldEnv(task)
+        env.reset(seed=0)
+        truth, scene = parts(env.oracle_step()[0]), scene_parts(env.describe())
+        assert truth["object"] in [o["object"] for o in scene], task
+        assert len(scene) == sum(o.movable for o in env.objects), task   # every block and tile, bowls and zones not
+    scene = scene_parts("gray letter C at the center and big red block on the small blue block and red bowl at the top side")
+    assert [o["object"] for o in scene] == ["gray letter C", "big red block"]
+    assert parts("pick the red letter C and place it at the slot 1")["object"] not in [o["object"] for o in scene]
+
+
 def test_targets_roundtrip_between_tokenizer_grid_and_planner_positions():
     cfg = tiny_cfg()
     ids = torch.randint(0, 2 ** cfg.tok_bits, (2, cfg.grid, cfg.grid))
