@@ -1,5 +1,5 @@
-"""python experiments/letter_sft.py --run regsem_s0 [--steps 3600]: can the planner learn the letter families' words
-when its SFT budget goes to them alone? Writes results/letter_sft.json.
+"""python experiments/letter_sft.py --run regsem_s0 [--episodes 1000] [--steps 10800]: can the planner learn the letter
+families' words when its SFT budget goes to them alone (on the run's demos, or on more)? Writes results/letter_sft.json.
 
 The pipeline's planner names a tile that is not on the table in most letter-family plans, on training states too
 (results/word_errors_train.json), so it has not learned to read the tiles at the SFT budget it shares with the block
@@ -7,6 +7,7 @@ families. This starts from the run's own IDM + FDM pretrained planner and trains
 batch, schedule) on the letter families' training demos only (shape, orders, spell: about 2x the updates per letter
 transition), then compares it with the run's own SFT planner (all 20 tasks) on the letter tasks: word errors on
 held-out and training states, and the closed loop on the test seeds with the oracle actor executing the words.
+Each letter-only entry records its command, and `seconds`: the SFT and its measurements.
 """
 import argparse
 import json
@@ -92,7 +93,7 @@ def main():
     v = measure(f"{args.run} SFT (letter families only, {episodes} episodes per task)", cfg, tok, model, T_raw, V_raw, tasks)
     key = f"letter_only_sft_e{episodes}" + (f"_steps{steps}" if steps != cfg.sft_steps else "")
     out[key] = {"command": res["command"], "episodes": episodes, "train_rows": len(T["x_t"]), "steps": steps,
-                                           "seconds": evlp.time.perf_counter() - t0, "loss": loss, **v}
+                "seconds": evlp.time.perf_counter() - t0, "loss": loss, **v}
     json.dump(res, open(args.out, "w"), indent=1)
 
 
