@@ -7,8 +7,8 @@ does it parse, does it name an object that is on the table (the state's caption 
 right object, its colour, its letter / size, and the right target; and whether its letter / size and its colour
 each belong to some object on the table (both true while the object is not: it binds one object's colour to
 another's letter), against the share of letters (sizes) on the table's tiles (blocks), where a letter drawn at
-random would be. An object that is not on the table means the planner cannot read the scene (which colour goes with which letter); a real but wrong object means it
-reads the scene and picks the wrong step.
+random would be. An object that is not on the table means the planner cannot read the scene (which colour goes
+with which letter); a real but wrong object means it reads the scene and picks the wrong step.
 """
 import argparse
 import json
