@@ -15,12 +15,11 @@ import os
 import sys
 
 import numpy as np
-import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 import evlp  # noqa: E402
-from word_errors import parts  # noqa: E402
+from word_errors import plan_parts  # noqa: E402
 
 LETTER_FAMILIES = ("shape", "orders", "spell")
 
@@ -29,27 +28,11 @@ def subset(D, families):
     return evlp.batch_of(D, np.flatnonzero(np.isin(evlp._family_of(D["task"]), families)))
 
 
-@torch.no_grad()
-def words(model, raw, n=1024):
-    """Greedy plans on n states spread over `raw` (envs arrays): exact, names a tile on the table, right letter."""
-    raw = evlp.heldout_batch(raw, n)
-    b = evlp.to_tensors(raw)
-    act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
-    rows = {k: [] for k in ("exact", "on_table", "identity")}
-    for a, truth, caption in zip(act.tolist(), raw["action"], raw["caption"]):
-        pred = evlp.VOCAB.decode(a)
-        p, t = parts(pred), parts(truth)
-        rows["exact"].append(pred == truth)
-        rows["on_table"].append(p is not None and p["object"] in str(caption))
-        rows["identity"].append(p is not None and p["identity"] == t["identity"])
-    return {k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}
-
-
 def measure(name, cfg, tok, model, T_raw, V_raw, tasks):
     model.eval()
     ev = evlp.evaluate(evlp.System(name, cfg, tok, model, "oracle", text=True, image=False), tasks=tasks,
                        episodes=cfg.eval_episodes)
-    out = {"heldout": words(model, V_raw), "train": words(model, T_raw),
+    out = {"heldout": plan_parts(model, V_raw), "train": plan_parts(model, T_raw),
            "oracle_actor": {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact")},
            "oracle_actor_per_task": {t: {k: v[k] for k in ("sr", "valid", "exact")} for t, v in ev["per_task"].items()}}
     print(f"{name}: oracle-actor SR {ev['sr_mean']:.3f} (LA {ev['valid']:.3f}); on the table: held-out "

@@ -47,7 +47,13 @@ def word_errors(run, n=1024, split="heldout"):
     cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
     _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
     T, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
-    raw = evlp.heldout_batch(T if split == "train" else V, n)   # the rows' texts; the planner sees them below
+    return {f"{split}_transitions": min(n, len(V["task"] if split == "heldout" else T["task"])),
+            **plan_parts(model, T if split == "train" else V, n)}
+
+
+def plan_parts(model, demos, n=1024):
+    """Greedy plans on n states spread over `demos` (envs arrays), split into parts: {part: {"all", family: rate}}."""
+    raw = evlp.heldout_batch(demos, n)   # the rows' texts; the planner sees them below
     b = evlp.to_tensors(raw)
     act, _ = model.plan(b["x_t"], b["instr"], text=True, image=False)
     rows = {k: [] for k in ("exact", "parses", "on_table", "object", "colour", "identity", "target",
@@ -68,8 +74,7 @@ def word_errors(run, n=1024, split="heldout"):
         kind = [o for o in scene if (o["object"].split()[1] == "letter") == (t["object"].split()[1] == "letter")]
         options = envs.LETTERS if t["object"].split()[1] == "letter" else envs.SIZES
         rows["identity_on_table_chance"].append(len({o["identity"] for o in kind}) / len(options))
-    return {f"{split}_transitions": len(raw["task"]),
-            **{k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}}
+    return {k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}
 
 
 def main():
