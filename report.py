@@ -249,6 +249,13 @@ PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic enc
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
+FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), at seed 2 only: the seed whose default run session 34 retrained "
+              "(`ablations_lr1e3_s2_A_full`, the ablation table's A_full, every measurement equal to session 26's "
+              "lr1e3_s2_amd26); the runs of seeds 0 and 1 were not kept. Its RSFT and SFT-only runs have exactly the configs of "
+              "the ablation table's A_full and F_wo_rl rows and are those runs, reused whole; only the decoded-reference RSFT "
+              "trains here. ")
+COMPRESS_LR1E3 = ("At today's default config (peak LR 1e-3), from seed 2's default run (`ablations_lr1e3_s2_A_full`, the "
+                  "ablation table's A_full, which is also the dynamic-reward row, reused whole). ")
 W3_AT = ("Trained from session 22's default (3% semantic warmup, `runs/default_semwarm3`) by the command above at "
          "commit 93542d8 (`git checkout 93542d8`; its runs renamed with `semwarm3`). ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
@@ -871,8 +878,8 @@ def report():
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
-             section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
-             section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
+             section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
+             section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
                        "pipeline_default_intel.json"),
@@ -903,6 +910,8 @@ def report():
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
                section(lambda r: pipeline(r, "pipeline_default_b12_s22a.json", "The batch-12 default before each stage reseeded",
                                           PIPELINE_S22A), "pipeline_default_b12_s22a.json"),
+               section(lambda r: fig6(r, intro=LR2_AT), "fig6.json"),
+               section(lambda r: compressibility(r, intro=LR2_AT), "compressibility.json"),
                section(lambda r: fig6(r, "fig6_semwarm3.json", W3_AT), "fig6_semwarm3.json"),
                section(lambda r: compressibility(r, "compressibility_semwarm3.json", W3_AT), "compressibility_semwarm3.json"),
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),

@@ -122,7 +122,7 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
     systems = list(spec) if systems is None else [s for s in spec if s in systems]
     out_path = out_path or f"results/{table}.json"
     res = json.load(open(out_path)) if os.path.exists(out_path) else {}
-    res.update({"command": f"python evlp.py {table}", "eval_episodes": base.eval_episodes,
+    res.update({"command": _command(table, out_path), "eval_episodes": base.eval_episodes,
                 "seeds": sorted(set(res.get("seeds", [])) | set(seeds))})
     runs = res.setdefault("runs", {})
     ref = next(iter(spec))
@@ -209,6 +209,21 @@ def _run_with_config(cfg):
     return None
 
 
+def _command(name, out_path):
+    default = f"results/{name}.json"
+    return f"python evlp.py {name}" + (f" --out {out_path}" if out_path != default else "")
+
+
+def _share_or_start(cfg, src):
+    """Start run cfg.name as a finished run trained with cfg (e.g. a table's reference: the same run, bit for bit
+    on one machine) if there is one, else from run `src`'s stages up to SFT and its policy."""
+    same = _run_with_config(cfg)
+    if same:
+        _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
+    else:
+        _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
+
+
 def _share(src, dst, files):
     """Start run `dst` from run `src`'s files for stages trained identically (the pipeline then skips them)."""
     os.makedirs(os.path.join("runs", dst), exist_ok=True)
@@ -221,11 +236,12 @@ def _share(src, dst, files):
 def compressibility(base, out_path="results/compressibility.json"):
     """App. B.1 (DDPO's sanity check of the RL term): RSFT with the JPEG (in)compressibility reward instead of
     the dynamic reward, from the same SFT checkpoint as run `base.name`; held-out JPEG size of greedy subgoals
-    along the way. The dynamic-reward run (trained again here, so that all three curves share one probe) is the control."""
-    res = {"command": "python evlp.py compressibility", "machine": machine(), "runs": {}}
+    along the way. The dynamic-reward run, run `base.name` itself when it is finished, is the control."""
+    named = f" --name {base.name} --seed {base.seed}" if base.name != "default" else ""
+    res = {"command": _command("compressibility", out_path) + named, "machine": machine(), "runs": {}}
     for reward in ("dynamic", "compress", "incompress"):
         cfg = replace(base, name=f"{base.name}_{reward}", reward=reward)
-        _share(base.name, cfg.name, [*UP_TO_SFT, f"policy_{base.policy}.pt"])
+        _share_or_start(cfg, base.name)
         m, _ = pipeline(cfg)
         st = m["stages"]["planner_rsft"]
         res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
@@ -245,7 +261,7 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
     SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any finished run
     with that config, e.g. a table's reference). Each run is also evaluated in closed loop."""
     res = json.load(open(out_path)) if os.path.exists(out_path) else {}
-    res.update({"command": "python evlp.py fig6", "machine": machine(), "eval_episodes": base.eval_episodes})
+    res.update({"command": _command("fig6", out_path), "machine": machine(), "eval_episodes": base.eval_episodes})
     runs = res.setdefault("runs", {})
     for seed in seeds:
         ref = replace(base, seed=seed)
@@ -258,7 +274,7 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
                                                      reward="dynamic_decoded" if kind == "rsft_decoded" else ref.reward)
             if key in runs:
                 continue
-            _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
+            _share_or_start(cfg, src)
             m, _ = pipeline(cfg)
             st = m["stages"]["planner_sft_more" if kind == "sft" else "planner_rsft"]
             runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],

@@ -988,7 +988,7 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
-def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_and_resumes(tmp_path, monkeypatch):
+def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_reuses_an_identical_run_and_resumes(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     cfg = evlp.replace(tiny_cfg(), name="src", eval_episodes=1, episodes=2)
     evlp.pipeline(cfg, progress=False)
@@ -1003,6 +1003,9 @@ def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_and_resumes(tmp_p
     same = lambda a, b: open(a, "rb").read() == open(b, "rb").read()
     assert same("runs/src/planner_sft.pt", "runs/fig6_s0_rsft/planner_sft.pt") and os.path.exists(out.replace(".json", ".png"))
     assert os.path.exists("runs/fig6_s0_sft/planner_sft_more.pt") and not os.path.exists("runs/fig6_s0_sft/planner_rsft.pt")
+    rsft_seconds = lambda run: json.load(open(f"runs/{run}/metrics.json"))["seconds"]["planner_rsft"]
+    assert rsft_seconds("fig6_s0_rsft") == rsft_seconds("src")   # src has fig6's rsft config: reused, not trained again
+    assert res["command"] == f"python evlp.py fig6 --out {out}"
     monkeypatch.setattr(tables, "pipeline", lambda *a, **k: pytest.fail("a finished fig6 run was trained again"))
     assert tables.fig6(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)["runs"] == json.loads(json.dumps(res["runs"]))
     with pytest.raises(SystemExit, match="seed 1"):
