@@ -164,7 +164,9 @@ ABLATIONS = ("On the batch-24 schedule (the default until session 22, `BATCH24`)
              "table's seed-2 base). ")
 ABLATIONS_LR1E3 = ("At today's default config (`TABLES[\"ablations_lr1e3\"]` in tables.py: ablations_b12's systems without its two "
                    "pins, the planner's peak LR 2e-3 and the 3% semantic warmup), on the AMD EPYC. A_full is each seed's default run "
-                   "reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26) and F_wo_rl table 1's evlp_sft (the same config); "
+                   "reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26) and F_wo_rl table 1's evlp_sft (the same config; at "
+                   "seed 2 both retrained in session 34, after the runs of session 26 were not kept, to every measurement "
+                   "the same as before, bit for bit); "
                    "G_rl_only starts from A_full's pretraining, the others train their own planner stages on A_full's demos, "
                    "tokenizer, semantic encoder and policy. Filled over sessions (resumable): a system with fewer seeds has not "
                    "run at the others yet; rows trained while the job was paused count the pause in their seconds. ")
