@@ -136,10 +136,9 @@ def run_table(table, base, seeds=(0, 1, 2), systems=None, out_path=None):
                     runs[key].update(_heldout_row(pipeline(cfg)[0], cfg))
                     _write_table(res, out_path)
                 continue
-            same = _run_with_config(cfg)
-            if same:   # exactly this system was trained before (e.g. by `python evlp.py`): reuse it whole
-                _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
-            elif system != ref:   # the reference's stages, from its own run or any run with its config
+            # a finished run of exactly this system is reused whole; else the reference's stages, from its own run
+            # or any run with its config
+            if not _reuse_finished(cfg) and system != ref:
                 ref_cfg = replace(base, seed=seed, name=f"{table}_s{seed}_{ref}", **spec[ref])
                 src = ref_cfg.name if os.path.isdir(os.path.join("runs", ref_cfg.name)) else _run_with_config(ref_cfg)
                 for run, f in shared_stages(table, system, cfg, ref_cfg, src or ref_cfg.name):
@@ -214,14 +213,13 @@ def _command(name, out_path):
     return f"python evlp.py {name}" + (f" --out {out_path}" if out_path != default else "")
 
 
-def _share_or_start(cfg, src):
-    """Start run cfg.name as a finished run trained with cfg (e.g. a table's reference: the same run, bit for bit
-    on one machine) if there is one, else from run `src`'s stages up to SFT and its policy."""
+def _reuse_finished(cfg):
+    """Start run cfg.name as a copy of a finished run trained with cfg, if there is one (e.g. by `python evlp.py`
+    or a table's reference: the same run, bit for bit on one machine); returns that run's name or None."""
     same = _run_with_config(cfg)
     if same:
         _share(same, cfg.name, os.listdir(os.path.join("runs", same)))
-    else:
-        _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
+    return same
 
 
 def _share(src, dst, files):
@@ -241,7 +239,8 @@ def compressibility(base, out_path="results/compressibility.json"):
     res = {"command": _command("compressibility", out_path) + named, "machine": machine(), "runs": {}}
     for reward in ("dynamic", "compress", "incompress"):
         cfg = replace(base, name=f"{base.name}_{reward}", reward=reward)
-        _share_or_start(cfg, base.name)
+        if not _reuse_finished(cfg):   # else from its SFT checkpoint and policy
+            _share(base.name, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
         m, _ = pipeline(cfg)
         st = m["stages"]["planner_rsft"]
         res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
@@ -274,7 +273,8 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
                                                      reward="dynamic_decoded" if kind == "rsft_decoded" else ref.reward)
             if key in runs:
                 continue
-            _share_or_start(cfg, src)
+            if not _reuse_finished(cfg):   # else from its SFT checkpoint and policy
+                _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
             m, _ = pipeline(cfg)
             st = m["stages"]["planner_sft_more" if kind == "sft" else "planner_rsft"]
             runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
