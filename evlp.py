@@ -1842,12 +1842,20 @@ def _device(name):
     return name
 
 
+def _seed_list(text):
+    try:
+        return [int(s) for s in text.split(",")]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r}: comma-separated integers, e.g. 0,1,2") from None
+
+
 def main(argv=None):
     import tables   # the paper's tables live beside the method (tables.py imports this module)
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
     ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", "fig6", *tables.TABLES])
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
-    ap.add_argument("--seeds", default="0,1,2", help=f"table commands ({', '.join(tables.TABLES)}) and fig6: training seeds")
+    ap.add_argument("--seeds", default="0,1,2", type=_seed_list,
+                    help=f"table commands ({', '.join(tables.TABLES)}), fig6 and compressibility: training seeds")
     ap.add_argument("--systems", default=None, help="table commands: only these systems (comma-separated)")
     ap.add_argument("--out", default=None, help="table commands, fig6, compressibility: results file "
                                                  "(default results/<command>.json)")
@@ -1856,20 +1864,20 @@ def main(argv=None):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {f.default})".replace("%", "%%"))
     args = ap.parse_args(argv)
-    out = args.out or f"results/{args.command}.json"
+    out, seeds = args.out or f"results/{args.command}.json", args.seeds
     if args.command == "bench":
         return bench(args.quick, name=args.name or "default")
     if args.command == "soak":
         return tables.soak()
     if args.command == "compressibility":
-        return tables.compressibility(_config_from_args(args), out_path=out)
+        return tables.compressibility(_config_from_args(args), seeds=seeds, out_path=out)
     if args.command == "fig6":
-        return tables.fig6(_config_from_args(args), seeds=[int(s) for s in args.seeds.split(",")], out_path=out)
+        return tables.fig6(_config_from_args(args), seeds=seeds, out_path=out)
     if args.command in tables.TABLES:
         systems = args.systems.split(",") if args.systems else None
         if systems and not set(systems) <= set(tables.TABLES[args.command]):
             ap.error(f"--systems: {args.command} has {', '.join(tables.TABLES[args.command])}")
-        return tables.run_table(args.command, _config_from_args(args), seeds=[int(s) for s in args.seeds.split(",")],
+        return tables.run_table(args.command, _config_from_args(args), seeds=seeds,
                                 systems=systems, out_path=out)
     cfg = _config_from_args(args)
     _device(cfg.device)

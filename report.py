@@ -23,6 +23,11 @@ def f(x, d=3):
     return "-" if x is None else f"{x:.{d}f}"
 
 
+def pm(xs):
+    """Mean +- population std over seeds (the mean alone for one)."""
+    return f"{statistics.mean(xs):.3f}" + (f" +- {statistics.pstdev(xs):.3f}" if len(xs) > 1 else "")
+
+
 def row(*cells):
     return "| " + " | ".join(str(c) for c in cells) + " |"
 
@@ -376,8 +381,7 @@ def intel_summary(r):
     intel = {system: sorted(rows, key=lambda x: int(x[0])) for system, rows in intel.items()}
     if not intel:
         return []
-    ms = lambda xs: f"{statistics.mean(xs):.3f}" + (f" +- {statistics.pstdev(xs):.3f}" if len(xs) > 1 else "")
-    pair = lambda rows, get: f"{ms([get(v) for _, v, _ in rows])} vs {ms([get(b) for _, _, b in rows])}"
+    pair = lambda rows, get: f"{pm([get(v) for _, v, _ in rows])} vs {pm([get(b) for _, _, b in rows])}"
     out = ["", "The Intel rows against the batch-24 default trained on the same machine at the same seeds (seed 0: "
            "table 1's evlp_rsft, seeds 1 and 2: the ablations' A_full), mean +- std over the seeds:", "",
            header("system", "seeds", "SR vs default", "oracle-actor SR vs default", "held-out plan exact vs default")]
@@ -651,12 +655,21 @@ def swap(r, name="swap_policy.json"):
 
 
 def compressibility(r, name="compressibility.json", intro=""):
-    out = [f"### Compressibility, App. B.1: `{r['command']}` (`results/{name}`)", *([intro] if intro else []), "",
-           header("reward", "held-out JPEG kB start -> end", "held-out dynamic reward start -> end", "closed-loop SR")]
-    for k, v in r["runs"].items():
-        c = v["heldout_curve"]
-        out.append(row(k, f"{c[0][1]['jpeg_kb']:.3f} -> {c[-1][1]['jpeg_kb']:.3f}",
+    seeds = sorted({k.split("/seed")[1] for k in r["runs"] if "/seed" in k})   # files before session 35: one run, no seeds
+    command = r["command"] + (f" --seeds {','.join(seeds)}" if seeds else "")
+    out = [f"### Compressibility, App. B.1: `{command}` (`results/{name}`)", *([intro] if intro else []), "",
+           header("reward", *["from"] * bool(seeds), "held-out JPEG kB start -> end", "held-out dynamic reward start -> end",
+                  "closed-loop SR")]
+    order = lambda k: (k.split("/seed")[1] if "/seed" in k else "", ("dynamic", "compress", "incompress").index(k.split("/")[0]))
+    for k in sorted(r["runs"], key=order):
+        v, c = r["runs"][k], r["runs"][k]["heldout_curve"]
+        out.append(row(k, *([f"`{v['from']}`"] if seeds else []), f"{c[0][1]['jpeg_kb']:.3f} -> {c[-1][1]['jpeg_kb']:.3f}",
                        f"{c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}", f(v.get("sr_mean"))))
+    for reward in ("dynamic", "compress", "incompress") if len(seeds) > 1 else ():
+        vs = [v for k, v in r["runs"].items() if k.split("/")[0] == reward]
+        end = lambda x: pm([v["heldout_curve"][-1][1][x] for v in vs])
+        out.append(row(f"{reward}, mean +- std over {len(vs)} seeds", "", f"-> {end('jpeg_kb')}", f"-> {end('dynamic')}",
+                       pm([v["sr_mean"] for v in vs])))
     return out
 
 

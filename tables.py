@@ -231,25 +231,41 @@ def _share(src, dst, files):
             shutil.copy(a, b)
 
 
-def compressibility(base, out_path="results/compressibility.json"):
-    """App. B.1 (DDPO's sanity check of the RL term): RSFT with the JPEG (in)compressibility reward instead of
-    the dynamic reward, from the same SFT checkpoint as run `base.name`; held-out JPEG size of greedy subgoals
-    along the way. The dynamic-reward run, run `base.name` itself when it is finished, is the control."""
-    named = f" --name {base.name} --seed {base.seed}" if base.name != "default" else ""
-    res = {"command": _command("compressibility", out_path) + named, "machine": machine(), "runs": {}}
-    for reward in ("dynamic", "compress", "incompress"):
-        cfg = replace(base, name=f"{base.name}_{reward}", reward=reward)
-        if not _reuse_finished(cfg):   # else from its SFT checkpoint and policy
-            _share(base.name, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
-        m, _ = pipeline(cfg)
-        st = m["stages"]["planner_rsft"]
-        res["runs"][reward] = {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
-                               "sr_mean": m["eval"]["sr_mean"], "subgoal_reward": st.get("subgoal_reward")}
-    os.makedirs(os.path.dirname(out_path), exist_ok=True)
-    json.dump(res, open(out_path, "w"), indent=1)
-    for r, v in res["runs"].items():
+def _trained_run(cfg, command):
+    """The finished run trained with cfg: run cfg.name, or any other with that config (e.g. a table's reference)."""
+    src = cfg.name if _finished(cfg.name) and _same_config(cfg.name, cfg) else _run_with_config(cfg)
+    if src is None:
+        raise SystemExit(f"{command}: no finished run with the config of seed {cfg.seed}; train it first "
+                         f"(`python evlp.py --seed {cfg.seed} --name <name>`)")
+    return src
+
+
+def compressibility(base, seeds=(0,), out_path="results/compressibility.json"):
+    """App. B.1 (DDPO's sanity check of the RL term): from the SFT checkpoint of the run trained with `base` at each
+    seed, RSFT with the JPEG (in)compressibility reward instead of the dynamic reward; held-out JPEG size of greedy
+    subgoals along the way. The dynamic-reward row, that run itself, is the control."""
+    res = json.load(open(out_path)) if os.path.exists(out_path) else {}
+    res.update({"command": _command("compressibility", out_path), "machine": machine()})
+    runs = res.setdefault("runs", {})
+    for seed in seeds:
+        ref = replace(base, seed=seed)
+        src = _trained_run(ref, "compressibility")
+        for reward in ("dynamic", "compress", "incompress"):
+            key, cfg = f"{reward}/seed{seed}", replace(ref, name=f"compressibility_s{seed}_{reward}", reward=reward)
+            if key in runs:
+                continue
+            if not _reuse_finished(cfg):   # else from its SFT checkpoint and policy
+                _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
+            m, _ = pipeline(cfg)
+            st = m["stages"]["planner_rsft"]
+            runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
+                         "sr_mean": m["eval"]["sr_mean"], "sr_family": m["eval"]["sr_family"],
+                         "subgoal_reward": st.get("subgoal_reward")}
+            os.makedirs(os.path.dirname(out_path), exist_ok=True)
+            json.dump(res, open(out_path, "w"), indent=1)
+    for k, v in sorted(runs.items(), key=lambda kv: kv[0].split("/")[::-1]):
         c = v["heldout_curve"]
-        print(f"{r:11s} held-out JPEG kB {c[0][1]['jpeg_kb']:.2f} -> {c[-1][1]['jpeg_kb']:.2f}, "
+        print(f"{k:17s} held-out JPEG kB {c[0][1]['jpeg_kb']:.2f} -> {c[-1][1]['jpeg_kb']:.2f}, "
               f"dynamic reward {c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}, SR {v['sr_mean']:.3f}")
     return res
 
@@ -264,10 +280,7 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
     runs = res.setdefault("runs", {})
     for seed in seeds:
         ref = replace(base, seed=seed)
-        src = ref.name if _finished(ref.name) and _same_config(ref.name, ref) else _run_with_config(ref)
-        if src is None:
-            raise SystemExit(f"fig6: no finished run with the config of seed {seed}; train it first "
-                             f"(`python evlp.py --seed {seed} --name <name>`)")
+        src = _trained_run(ref, "fig6")
         for kind in ("rsft", "sft", "rsft_decoded"):   # rsft_decoded: the reward against x_t's reconstruction
             key, cfg = f"{kind}/seed{seed}", replace(ref, name=f"fig6_s{seed}_{kind}", rl=kind != "sft",
                                                      reward="dynamic_decoded" if kind == "rsft_decoded" else ref.reward)

@@ -988,10 +988,29 @@ def test_table1_writes_the_issue_format_and_resumes(tmp_path, monkeypatch):
     assert time.perf_counter() - t0 < 1.0 and again["runs"] == res["runs"]
 
 
-def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_reuses_an_identical_run_and_resumes(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
+@pytest.fixture(scope="module")
+def finished_src(tmp_path_factory):
+    """A finished tiny run `runs/src`, the SFT checkpoint fig6 and compressibility train from."""
     cfg = evlp.replace(tiny_cfg(), name="src", eval_episodes=1, episodes=2)
-    evlp.pipeline(cfg, progress=False)
+    root = tmp_path_factory.mktemp("src")
+    cwd = os.getcwd()
+    os.chdir(root)
+    try:
+        evlp.pipeline(cfg, progress=False)
+    finally:
+        os.chdir(cwd)
+    return cfg, root / "runs" / "src"
+
+
+def _start_from(finished_src, tmp_path, monkeypatch):
+    cfg, src = finished_src
+    shutil.copytree(src, tmp_path / "runs" / "src")
+    monkeypatch.chdir(tmp_path)
+    return cfg
+
+
+def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_reuses_an_identical_run_and_resumes(finished_src, tmp_path, monkeypatch):
+    cfg = _start_from(finished_src, tmp_path, monkeypatch)
     out = str(tmp_path / "fig6.json")
     res = tables.fig6(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)   # finds runs/src by its config
     rsft, sft, dec = res["runs"]["rsft/seed0"], res["runs"]["sft/seed0"], res["runs"]["rsft_decoded/seed0"]
@@ -1010,6 +1029,26 @@ def test_fig6_trains_rsft_and_sft_only_from_one_sft_checkpoint_reuses_an_identic
     assert tables.fig6(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)["runs"] == json.loads(json.dumps(res["runs"]))
     with pytest.raises(SystemExit, match="seed 1"):
         tables.fig6(evlp.replace(cfg, name="default"), seeds=(1,), out_path=out)
+
+
+def test_compressibility_trains_both_jpeg_rewards_from_the_sft_checkpoint_reuses_the_control_and_resumes(finished_src, tmp_path, monkeypatch):
+    cfg = _start_from(finished_src, tmp_path, monkeypatch)
+    out = str(tmp_path / "compressibility.json")
+    res = tables.compressibility(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)
+    assert set(res["runs"]) == {"dynamic/seed0", "compress/seed0", "incompress/seed0"}
+    assert all(v["from"] == "src" and len(v["train_reward"]) == cfg.rsft_steps for v in res["runs"].values())
+    assert json.load(open("runs/compressibility_s0_compress/metrics.json"))["config"]["reward"] == "compress"
+    same = lambda a, b: open(a, "rb").read() == open(b, "rb").read()
+    assert same("runs/src/planner_sft.pt", "runs/compressibility_s0_incompress/planner_sft.pt")
+    assert not same("runs/src/planner_rsft.pt", "runs/compressibility_s0_compress/planner_rsft.pt")
+    rsft_seconds = lambda run: json.load(open(f"runs/{run}/metrics.json"))["seconds"]["planner_rsft"]
+    assert rsft_seconds("compressibility_s0_dynamic") == rsft_seconds("src")   # the control is src, not trained again
+    assert res["command"] == f"python evlp.py compressibility --out {out}"
+    monkeypatch.setattr(tables, "pipeline", lambda *a, **k: pytest.fail("a finished compressibility run was trained again"))
+    again = tables.compressibility(evlp.replace(cfg, name="default"), seeds=(0,), out_path=out)
+    assert again["runs"] == json.loads(json.dumps(res["runs"]))
+    with pytest.raises(SystemExit, match="compressibility: no finished run with the config of seed 1"):
+        tables.compressibility(evlp.replace(cfg, name="default"), seeds=(1,), out_path=out)
 
 
 def test_the_default_is_batch12s_schedule_and_the_tables_trained_before_it_keep_batch24s():
