@@ -1865,6 +1865,8 @@ def main(argv=None):
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {f.default})".replace("%", "%%"))
     args = ap.parse_args(argv)
     out, seeds = args.out or f"results/{args.command}.json", args.seeds
+    if args.seed is not None and args.command in ("fig6", "compressibility", *tables.TABLES):
+        ap.error(f"--seed: {args.command} trains at each of --seeds (now {','.join(map(str, seeds))})")
     if args.command == "bench":
         return bench(args.quick, name=args.name or "default")
     if args.command == "soak":

@@ -812,6 +812,15 @@ def test_every_config_field_is_documented_and_help_shows_it(capsys):
     assert "planner peak learning rate (AdamW, 3% warmup" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("argv, message", [(["fig6", "--seeds", "0,x"], "comma-separated integers"),
+                                           (["compressibility", "--seed", "2"], "trains at each of --seeds"),
+                                           (["ablations_lr1e3", "--systems", "Z"], "ablations_lr1e3 has A_full")])
+def test_table_command_line_errors_are_clear(argv, message, capsys):
+    with pytest.raises(SystemExit):
+        evlp.main(argv)
+    assert message in capsys.readouterr().err
+
+
 def test_checkpoint_errors_are_clear(tmp_path, parts):
     cfg, D, tok, sem = parts
     path = str(tmp_path / "tok.pt")
