@@ -256,13 +256,15 @@ PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic enc
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
-FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), at seed 2 only: the seed whose default run session 34 retrained "
-              "(`ablations_lr1e3_s2_A_full`, the ablation table's A_full, every measurement equal to session 26's "
-              "lr1e3_s2_amd26); the runs of seeds 0 and 1 were not kept. Its RSFT and SFT-only runs have exactly the configs of "
-              "the ablation table's A_full and F_wo_rl rows and are those runs, reused whole; only the decoded-reference RSFT "
-              "trains here. ")
-COMPRESS_LR1E3 = ("At today's default config (peak LR 1e-3), from seed 2's default run (`ablations_lr1e3_s2_A_full`, the "
-                  "ablation table's A_full, which is also the dynamic-reward row, reused whole). ")
+FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), three seeds. Each seed's default run is the ablation table's "
+              "A_full (`ablations_lr1e3_s<seed>_A_full`, trained again by `python evlp.py --name ablations_lr1e3_s<seed>_A_full "
+              "--seed <seed>`: seed 2 in session 34, seeds 0 and 1 in session 35, every measurement and the SR per family equal "
+              "to the earlier runs of that config). Its RSFT and SFT-only runs have exactly the configs of the ablation table's "
+              "A_full and F_wo_rl rows (the SFT-only runs of seeds 0 and 1, trained here, equal F_wo_rl's SR per family and "
+              "plan exact); only the decoded-reference RSFT is new. ")
+COMPRESS_LR1E3 = ("At today's default config (peak LR 1e-3), from each seed's default run (`ablations_lr1e3_s<seed>_A_full`, the "
+                  "ablation table's A_full, which is also the dynamic-reward row, reused whole; seed 2's rows were written in "
+                  "session 34 by the one-seed command of that day and rewritten, equal, from its runs). ")
 W3_AT = ("Trained from session 22's default (3% semantic warmup, `runs/default_semwarm3`) by the command above at "
          "commit 93542d8 (`git checkout 93542d8`; its runs renamed with `semwarm3`). ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
@@ -486,6 +488,12 @@ def fig6(r, name="fig6.json", intro=""):
         out.append(row(k, f"`{v['from']}`", f"{c[0]:.3f} -> {c[-1]:.3f}", f"{max(c):.3f}",
                        f"{d[0]:.3f} -> {d[-1]:.3f}" if d[0] is not None else "-", f(v["plan_exact"]),
                        f(v["subgoal_psnr"], 2), *[f(v["sr_family"][x], 2) for x in FAMILIES], f(v["sr_mean"])))
+    for kind in ("rsft", "sft", "rsft_decoded"):
+        vs = [v for k, v in r["runs"].items() if k.split("/")[0] == kind]
+        if len(vs) > 1:
+            out.append(row(f"{kind}, mean +- std over {len(vs)} seeds", "", f"-> {pm([v['heldout_curve'][-1][1]['dynamic'] for v in vs])}",
+                           "", "", pm([v["plan_exact"] for v in vs]), pm([v["subgoal_psnr"] for v in vs]), *[""] * len(FAMILIES),
+                           pm([v["sr_mean"] for v in vs])))
     return out
 
 
