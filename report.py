@@ -491,9 +491,10 @@ def fig6(r, name="fig6.json", intro=""):
     for kind in ("rsft", "sft", "rsft_decoded"):
         vs = [v for k, v in r["runs"].items() if k.split("/")[0] == kind]
         if len(vs) > 1:
-            out.append(row(f"{kind}, mean +- std over {len(vs)} seeds", "", f"-> {pm([v['heldout_curve'][-1][1]['dynamic'] for v in vs])}",
-                           "", "", pm([v["plan_exact"] for v in vs]), pm([v["subgoal_psnr"] for v in vs]), *[""] * len(FAMILIES),
-                           pm([v["sr_mean"] for v in vs])))
+            mean = lambda get: pm([get(v) for v in vs])
+            end = mean(lambda v: v["heldout_curve"][-1][1]["dynamic"])
+            out.append(row(f"{kind}, mean +- std over {len(vs)} seeds", "", f"-> {end}", "", "", mean(lambda v: v["plan_exact"]),
+                           mean(lambda v: v["subgoal_psnr"]), *[""] * len(FAMILIES), mean(lambda v: v["sr_mean"])))
     return out
 
 
@@ -666,7 +667,7 @@ def compressibility(r, name="compressibility.json", intro=""):
     seeds = sorted({k.split("/seed")[1] for k in r["runs"] if "/seed" in k})   # files before session 35: one run, no seeds
     command = r["command"] + (f" --seeds {','.join(seeds)}" if seeds else "")
     out = [f"### Compressibility, App. B.1: `{command}` (`results/{name}`)", *([intro] if intro else []), "",
-           header("reward", *["from"] * bool(seeds), "held-out JPEG kB start -> end", "held-out dynamic reward start -> end",
+           header("reward", *(["from"] if seeds else []), "held-out JPEG kB start -> end", "held-out dynamic reward start -> end",
                   "closed-loop SR")]
     order = lambda k: (k.split("/seed")[1] if "/seed" in k else "", ("dynamic", "compress", "incompress").index(k.split("/")[0]))
     for k in sorted(r["runs"], key=order):

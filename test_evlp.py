@@ -1002,12 +1002,9 @@ def finished_src(tmp_path_factory):
     """A finished tiny run `runs/src`, the SFT checkpoint fig6 and compressibility train from."""
     cfg = evlp.replace(tiny_cfg(), name="src", eval_episodes=1, episodes=2)
     root = tmp_path_factory.mktemp("src")
-    cwd = os.getcwd()
-    os.chdir(root)
-    try:
+    with pytest.MonkeyPatch.context() as mp:
+        mp.chdir(root)
         evlp.pipeline(cfg, progress=False)
-    finally:
-        os.chdir(cwd)
     return cfg, root / "runs" / "src"
 
 
