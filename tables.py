@@ -240,30 +240,39 @@ def _trained_run(cfg, command):
     return src
 
 
-def compressibility(base, seeds=(0,), out_path="results/compressibility.json"):
-    """App. B.1 (DDPO's sanity check of the RL term): from the SFT checkpoint of the run trained with `base` at each
-    seed, RSFT with the JPEG (in)compressibility reward instead of the dynamic reward; held-out JPEG size of greedy
-    subgoals along the way. The dynamic-reward row, that run itself, is the control."""
+def _last_stage_variants(command, base, seeds, variants, record, out_path, **header):
+    """For each seed's finished run trained with `base`, each variant of its last planner stage ({kind: Config
+    overrides}) trained from that run's SFT checkpoint and policy, or reused whole where a finished run has its
+    config; row `kind/seed<n>` = record(kind, metrics), saved as each finishes (resumable)."""
     res = json.load(open(out_path)) if os.path.exists(out_path) else {}
-    res.update({"command": _command("compressibility", out_path), "machine": machine()})
+    res.update({"command": _command(command, out_path), "machine": machine(), **header})
     runs = res.setdefault("runs", {})
     for seed in seeds:
         ref = replace(base, seed=seed)
-        src = _trained_run(ref, "compressibility")
-        for reward in ("dynamic", "compress", "incompress"):
-            key, cfg = f"{reward}/seed{seed}", replace(ref, name=f"compressibility_s{seed}_{reward}", reward=reward)
+        src = _trained_run(ref, command)
+        for kind, overrides in variants.items():
+            key, cfg = f"{kind}/seed{seed}", replace(ref, name=f"{command}_s{seed}_{kind}", **overrides)
             if key in runs:
                 continue
             if not _reuse_finished(cfg):   # else from its SFT checkpoint and policy
                 _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
-            m, _ = pipeline(cfg)
-            st = m["stages"]["planner_rsft"]
-            runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
-                         "sr_mean": m["eval"]["sr_mean"], "sr_family": m["eval"]["sr_family"],
-                         "subgoal_reward": st.get("subgoal_reward")}
+            runs[key] = {"from": src, **record(kind, pipeline(cfg)[0])}
             os.makedirs(os.path.dirname(out_path), exist_ok=True)
             json.dump(res, open(out_path, "w"), indent=1)
-    for k, v in sorted(runs.items(), key=lambda kv: kv[0].split("/")[::-1]):
+    return res
+
+
+def compressibility(base, seeds=(0,), out_path="results/compressibility.json"):
+    """App. B.1 (DDPO's sanity check of the RL term): from the SFT checkpoint of the run trained with `base` at each
+    seed, RSFT with the JPEG (in)compressibility reward instead of the dynamic reward; held-out JPEG size of greedy
+    subgoals along the way. The dynamic-reward row, that run itself, is the control."""
+    def record(reward, m):
+        st = m["stages"]["planner_rsft"]
+        return {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"], "sr_mean": m["eval"]["sr_mean"],
+                "sr_family": m["eval"]["sr_family"], "subgoal_reward": st.get("subgoal_reward")}
+    variants = {r: {"reward": r} for r in ("dynamic", "compress", "incompress")}
+    res = _last_stage_variants("compressibility", base, seeds, variants, record, out_path)
+    for k, v in sorted(res["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
         c = v["heldout_curve"]
         print(f"{k:17s} held-out JPEG kB {c[0][1]['jpeg_kb']:.2f} -> {c[-1][1]['jpeg_kb']:.2f}, "
               f"dynamic reward {c[0][1]['dynamic']:.3f} -> {c[-1][1]['dynamic']:.3f}, SR {v['sr_mean']:.3f}")
@@ -275,27 +284,15 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
     and against RSFT with the reward differenced against x_t's reconstruction (not in the paper), all from the
     SFT checkpoint of the run trained with `base` at each seed (runs/default for seed 0, or any finished run
     with that config, e.g. a table's reference). Each run is also evaluated in closed loop."""
-    res = json.load(open(out_path)) if os.path.exists(out_path) else {}
-    res.update({"command": _command("fig6", out_path), "machine": machine(), "eval_episodes": base.eval_episodes})
-    runs = res.setdefault("runs", {})
-    for seed in seeds:
-        ref = replace(base, seed=seed)
-        src = _trained_run(ref, "fig6")
-        for kind in ("rsft", "sft", "rsft_decoded"):   # rsft_decoded: the reward against x_t's reconstruction
-            key, cfg = f"{kind}/seed{seed}", replace(ref, name=f"fig6_s{seed}_{kind}", rl=kind != "sft",
-                                                     reward="dynamic_decoded" if kind == "rsft_decoded" else ref.reward)
-            if key in runs:
-                continue
-            if not _reuse_finished(cfg):   # else from its SFT checkpoint and policy
-                _share(src, cfg.name, [*UP_TO_SFT, f"policy_{cfg.policy}.pt"])
-            m, _ = pipeline(cfg)
-            st = m["stages"]["planner_sft_more" if kind == "sft" else "planner_rsft"]
-            runs[key] = {"from": src, "heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
-                         "plan_exact": st.get("plan_exact"), "subgoal_reward": st.get("subgoal_reward"),
-                         "subgoal_psnr": st.get("subgoal_psnr"), "sr_mean": m["eval"]["sr_mean"],
-                         "sr_family": m["eval"]["sr_family"], "valid": m["eval"].get("valid")}
-            os.makedirs(os.path.dirname(out_path), exist_ok=True)
-            json.dump(res, open(out_path, "w"), indent=1)
+    def record(kind, m):
+        st = m["stages"]["planner_sft_more" if kind == "sft" else "planner_rsft"]
+        return {"heldout_curve": st["heldout_curve"], "train_reward": st["train_reward"],
+                "plan_exact": st.get("plan_exact"), "subgoal_reward": st.get("subgoal_reward"),
+                "subgoal_psnr": st.get("subgoal_psnr"), "sr_mean": m["eval"]["sr_mean"],
+                "sr_family": m["eval"]["sr_family"], "valid": m["eval"].get("valid")}
+    variants = {"rsft": {"rl": True}, "sft": {"rl": False},
+                "rsft_decoded": {"rl": True, "reward": "dynamic_decoded"}}   # the reward against x_t's reconstruction
+    res = _last_stage_variants("fig6", base, seeds, variants, record, out_path, eval_episodes=base.eval_episodes)
     _plot_fig6(res, out_path.replace(".json", ".png"))
     for k, v in sorted(res["runs"].items(), key=lambda kv: kv[0].split("/")[::-1]):
         c = v["heldout_curve"]
