@@ -546,6 +546,29 @@ def test_attention_probe_reads_uniform_attention_as_uniform_and_a_huge_locality_
     assert min(out["own_position"]) > 0.99 and out["own_is_top"] == [1.0] * cfg.n_layer
     assert out["locality_bias"] == [30.0] * cfg.n_layer
 
+
+def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_tokens_as_their_reconstruction(parts, monkeypatch):
+    """experiments/rl_objective.py: two copies of one planner see the same random numbers in every way, so their
+    paired difference is exactly 0; image logits (given the true words) sure of the true next tokens score, sampled
+    and greedy, the reward of those tokens' reconstruction, row by row across chunks."""
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from rl_objective import WAYS, scores, summary
+    cfg, D, tok, sem = parts
+    b = evlp.batch_of(D, torch.arange(6))
+    torch.manual_seed(0)
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    first, again = scores(model, tok, cfg, b, k=3, chunk=4), scores(copy.deepcopy(model), tok, cfg, b, k=3, chunk=4)
+    for w in WAYS:
+        assert first[w].shape == (6,) and np.isfinite(first[w]).all(), w
+        assert summary(first[w], again[w])["diff"] == 0.0 and summary(first[w], again[w])["diff_se"] == 0.0, w
+    truth = evlp.make_reward_fn(tok, cfg)(b["tgt_next"][:, None], b)[:, 0].numpy()
+    sure = lambda model, c: (None, 50.0 * torch.nn.functional.one_hot(c["tgt_next"], 2 ** cfg.head_bits).float())
+    monkeypatch.setattr(evlp, "sft_loss", sure)
+    oracle = scores(model, tok, cfg, b, k=3, chunk=4)
+    assert np.allclose(oracle["teacher_sampled"], truth) and np.allclose(oracle["teacher_greedy"], truth)
+    assert not np.allclose(first["teacher_greedy"], truth), "an untrained planner's images are not the true ones"
+
+
 def test_image_logprob_equals_naive_loop():
     torch.manual_seed(0)
     logits = torch.randn(2, 5, 3, 7)

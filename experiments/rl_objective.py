@@ -1,0 +1,106 @@
+"""python experiments/rl_objective.py [--pairs rsft:sft,...] [--seeds 0,1,2]: does RSFT raise the reward it is
+trained on, and where does that gain go? Writes results/rl_objective.json.
+
+Fig. 6 probes one number (the dynamic reward of greedy subgoals, with the planner's own words, on 128 held-out
+transitions) whose spread over a run's last probes is as large as the RSFT - SFT gap. Here each planner of a pair
+(an RSFT run and its SFT-only control, both from one SFT checkpoint, which is measured too) is scored on every
+held-out transition and as many training transitions, in four ways:
+
+  - teacher_sampled: K samples from the image logits given the TRUE action words (what Eq. 4 optimizes),
+  - teacher_greedy:  the argmax image of those logits,
+  - own_sampled:     K samples after the planner's own greedy words (model.plan, as closed-loop evaluation),
+  - own_greedy:      the argmax image after its own words (Fig. 6's y-axis, evlp.heldout_reward).
+
+The reward is the one the run trained with (evlp.make_reward_fn). Each planner sees the same random numbers, and
+the differences to the control are paired per transition, with their standard error.
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+import evlp  # noqa: E402
+
+WAYS = ("teacher_sampled", "teacher_greedy", "own_sampled", "own_greedy")
+
+
+@torch.no_grad()
+def scores(model, tok, cfg, b, k, chunk=128):
+    """{way: (n,) per-transition reward (sampled: mean over the K samples)} for batch b, seeded per chunk."""
+    reward_fn = evlp.make_reward_fn(tok, cfg)
+    out = {w: [] for w in WAYS}
+    for i in range(0, len(b["x_t"]), chunk):
+        c = {key: v[i:i + chunk] for key, v in b.items()}
+        torch.manual_seed(i)   # the same random numbers for every planner scored
+        _, logits = evlp.sft_loss(model, c)                                      # (B, N, S, C) given the true words
+        out["teacher_sampled"].append(reward_fn(evlp.onepass_sample(logits, k)[0], c).mean(1))
+        out["teacher_greedy"].append(reward_fn(logits.argmax(-1)[:, None], c)[:, 0])
+        _, ids = model.plan(c["x_t"], c["instr"], k=k, greedy=False, text=cfg.plan_text)
+        out["own_sampled"].append(reward_fn(ids, c).mean(1))
+        _, ids = model.plan(c["x_t"], c["instr"], k=1, greedy=True, text=cfg.plan_text)
+        out["own_greedy"].append(reward_fn(ids, c)[:, 0])
+    return {w: torch.cat(v).numpy() for w, v in out.items()}
+
+
+def load(run, stage):
+    """A finished run's tokenizer and the planner weights of one of its stages, with its data split."""
+    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
+    _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
+    evlp.load_ckpt(os.path.join("runs", run, f"{stage}.pt"), {"planner": model}, cfg, "planner")
+    D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
+    D, V = evlp.add_image_targets(D, tok, cfg), evlp.add_image_targets(V, tok, cfg)
+    return cfg, tok, model.eval(), D, V
+
+
+def summary(x, ref=None):
+    """Mean of per-transition rewards and, against a control measured on the same rows, the paired difference."""
+    out = {"mean": float(x.mean())}
+    if ref is not None:
+        d = x - ref
+        out.update(diff=float(d.mean()), diff_se=float(d.std(ddof=1) / np.sqrt(len(d))))
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--pairs", default="fig6_s{seed}_rsft:fig6_s{seed}_sft,rsft1200_s{seed}:sft1200_s{seed}",
+                    help="RSFT run:its SFT-only control, {seed} filled in from --seeds")
+    ap.add_argument("--seeds", default="0,1,2")
+    ap.add_argument("--k", type=int, default=8, help="samples per transition in the sampled ways")
+    ap.add_argument("--out", default="results/rl_objective.json")
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    res = json.load(open(args.out)) if os.path.exists(args.out) else {}
+    res.update(command="python " + " ".join(sys.argv), machine=evlp.machine(), k=args.k, ways=list(WAYS))
+    rows = res.setdefault("pairs", {})
+    for seed in args.seeds.split(","):
+        for pair in args.pairs.split(","):
+            rl_run, ctl_run = (r.format(seed=seed) for r in pair.split(":"))
+            if rl_run in rows:
+                continue
+            cells = {}
+            for role, run, stage in (("start", ctl_run, "planner_sft"), ("sft", ctl_run, "planner_sft_more"),
+                                     ("rsft", rl_run, "planner_rsft")):
+                cfg, tok, model, D, V = load(run, stage)
+                splits = {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}
+                cells[role] = {s: scores(model, tok, cfg, b, args.k) for s, b in splits.items()}
+            rows[rl_run] = r = {"control": ctl_run, "seed": int(seed), "last_steps": cfg.rsft_steps,
+                                "transitions": len(V["x_t"]), "reward": cfg.reward}
+            for role in ("start", "sft", "rsft"):
+                r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None)
+                               for w in WAYS} for s in ("heldout", "train")}
+            for s in ("heldout", "train"):
+                print(f"{rl_run:16s} {s:8s} " + "  ".join(
+                    f"{w} {r['start'][s][w]['mean']:.3f}/{r['sft'][s][w]['mean']:.3f}/{r['rsft'][s][w]['mean']:.3f}"
+                    f" ({r['rsft'][s][w]['diff']:+.3f}+-{r['rsft'][s][w]['diff_se']:.3f})" for w in WAYS))
+            os.makedirs(os.path.dirname(args.out), exist_ok=True)
+            json.dump(res, open(args.out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
