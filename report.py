@@ -682,6 +682,31 @@ def compressibility(r, name="compressibility.json", intro=""):
     return out
 
 
+RL_OBJECTIVE = ("Each RSFT run of Fig. 6 (400 last-stage steps, `fig6_s<seed>_rsft`) and of the 3x screen (1200, "
+                "`rsft1200_s<seed>`) against its SFT-only control, and the SFT checkpoint both start from, scored on all "
+                "held-out transitions and as many training ones (spread over the 20 tasks) with the dynamic reward it trains "
+                "on. `teacher`: the image logits given the true action words, as Eq. 4 samples them in training; `own`: "
+                "after the planner's own greedy words (`plan()`, as in closed loop); `sampled`: mean over K = 8 samples; "
+                "`greedy`: the argmax image (own greedy is Fig. 6's y-axis). Cells: start / SFT only / RSFT (RSFT - SFT, "
+                "paired per transition, +- its standard error); every planner sees the same random numbers.")
+
+
+def rl_objective(r):
+    ways = r["ways"]
+    cell = lambda v, s, w: (f"{v['start'][s][w]['mean']:.3f} / {v['sft'][s][w]['mean']:.3f} / {v['rsft'][s][w]['mean']:.3f} "
+                            f"({v['rsft'][s][w]['diff']:+.3f} +- {v['rsft'][s][w]['diff_se']:.3f})")
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    out = [f"### Does RSFT raise the reward it trains on? {commands} (`results/rl_objective.json`)",
+           f"{RL_OBJECTIVE} Measured on {r['machine']}.", "", header("RSFT run", "control", "split", *ways)]
+    for run, v in r["pairs"].items():
+        out += [row(f"`{run}`", f"`{v['control']}`", s, *[cell(v, s, w) for w in ways]) for s in ("heldout", "train")]
+    for steps, weight in sorted({(v["last_steps"], v.get("rl_weight", 1.0)) for v in r["pairs"].values()}):
+        vs = [v for v in r["pairs"].values() if (v["last_steps"], v.get("rl_weight", 1.0)) == (steps, weight)]
+        out += [row(f"{steps} steps, lambda {weight:g}: RSFT - SFT over {len(vs)} seeds", "", s,
+                    *[pm([v["rsft"][s][w]["diff"] for v in vs]) for w in ways]) for s in ("heldout", "train")]
+    return out
+
+
 def last_stage_lr():
     runs = {n: load(f"pipeline_{n}.json") for n in ("default_amd", "lastlr_rsft", "lastlr_sftmore")}
     if any(r is None for r in runs.values()):
@@ -940,7 +965,7 @@ def report():
                section(lambda r: compressibility(r, "compressibility_semwarm3.json", W3_AT), "compressibility_semwarm3.json"),
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
                section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
-               last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
+               section(rl_objective, "rl_objective.json"), last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
                *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train", "_regsem")]),
                section(letter_probe, "letter_probe.json"), section(letter_sft, "letter_sft.json"),
                section(pretrain_signal, "pretrain_signal.json"),

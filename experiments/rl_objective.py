@@ -48,13 +48,29 @@ def scores(model, tok, cfg, b, k, chunk=128):
 
 
 def load(run, stage):
-    """A finished run's tokenizer and the planner weights of one of its stages, with its data split."""
-    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
+    """A finished run's config, tokenizer and the planner weights of one of its stages, with its data split."""
+    cfg = run_config(run)
     _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
     evlp.load_ckpt(os.path.join("runs", run, f"{stage}.pt"), {"planner": model}, cfg, "planner")
     D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
     D, V = evlp.add_image_targets(D, tok, cfg), evlp.add_image_targets(V, tok, cfg)
     return cfg, tok, model.eval(), D, V
+
+
+def run_config(run):
+    return evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
+
+
+def planner_scores(run, stage, k):
+    """{split: scores()} of a run's planner stage on all its held-out transitions and as many training ones, cached
+    beside the checkpoint (a control shared by several RSFT runs is scored once)."""
+    path = os.path.join("runs", run, f"rl_objective_{stage}_k{k}.npz")
+    if not os.path.exists(path):
+        cfg, tok, model, D, V = load(run, stage)
+        splits = {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}
+        np.savez(path, **{f"{s}-{w}": x for s, b in splits.items() for w, x in scores(model, tok, cfg, b, k).items()})
+    z = np.load(path)
+    return {s: {w: z[f"{s}-{w}"] for w in WAYS} for s in ("heldout", "train")}
 
 
 def summary(x, ref=None):
@@ -76,21 +92,22 @@ def main():
     args = ap.parse_args()
     torch.set_num_threads(2)
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    res.update(command="python " + " ".join(sys.argv), machine=evlp.machine(), k=args.k, ways=list(WAYS))
+    command = "python " + " ".join(sys.argv)
+    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added pairs
+    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine(),
+               k=args.k, ways=list(WAYS))
     rows = res.setdefault("pairs", {})
     for seed in args.seeds.split(","):
         for pair in args.pairs.split(","):
             rl_run, ctl_run = (r.format(seed=seed) for r in pair.split(":"))
             if rl_run in rows:
                 continue
-            cells = {}
-            for role, run, stage in (("start", ctl_run, "planner_sft"), ("sft", ctl_run, "planner_sft_more"),
-                                     ("rsft", rl_run, "planner_rsft")):
-                cfg, tok, model, D, V = load(run, stage)
-                splits = {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}
-                cells[role] = {s: scores(model, tok, cfg, b, args.k) for s, b in splits.items()}
+            cells = {role: planner_scores(run, stage, args.k) for role, run, stage in (
+                ("start", ctl_run, "planner_sft"), ("sft", ctl_run, "planner_sft_more"), ("rsft", rl_run, "planner_rsft"))}
+            cfg = run_config(rl_run)
             rows[rl_run] = r = {"control": ctl_run, "seed": int(seed), "last_steps": cfg.rsft_steps,
-                                "transitions": len(V["x_t"]), "reward": cfg.reward}
+                                "transitions": len(cells["rsft"]["heldout"]["own_greedy"]), "reward": cfg.reward,
+                                "rl_weight": cfg.rl_weight, "command": command}
             for role in ("start", "sft", "rsft"):
                 r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None)
                                for w in WAYS} for s in ("heldout", "train")}
