@@ -692,7 +692,7 @@ RL_OBJECTIVE = ("Each RSFT run of Fig. 6 (400 last-stage steps, `fig6_s<seed>_rs
 
 
 def rl_objective(r):
-    ways = r["ways"]
+    ways, pairs = r["ways"], r["pairs"].values()
     cell = lambda v, s, w: (f"{v['start'][s][w]['mean']:.3f} / {v['sft'][s][w]['mean']:.3f} / {v['rsft'][s][w]['mean']:.3f} "
                             f"({v['rsft'][s][w]['diff']:+.3f} +- {v['rsft'][s][w]['diff_se']:.3f})")
     commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
@@ -700,10 +700,17 @@ def rl_objective(r):
            f"{RL_OBJECTIVE} Measured on {r['machine']}.", "", header("RSFT run", "control", "split", *ways)]
     for run, v in r["pairs"].items():
         out += [row(f"`{run}`", f"`{v['control']}`", s, *[cell(v, s, w) for w in ways]) for s in ("heldout", "train")]
-    for steps, weight in sorted({(v["last_steps"], v.get("rl_weight", 1.0)) for v in r["pairs"].values()}):
-        vs = [v for v in r["pairs"].values() if (v["last_steps"], v.get("rl_weight", 1.0)) == (steps, weight)]
+    last_stage = lambda v: (v["last_steps"], v.get("rl_weight", 1.0))   # rows before rl_weight was recorded: lambda 1
+    groups = {key: [v for v in pairs if last_stage(v) == key] for key in sorted(set(map(last_stage, pairs)))}
+    for (steps, weight), vs in groups.items():
         out += [row(f"{steps} steps, lambda {weight:g}: RSFT - SFT over {len(vs)} seeds", "", s,
                     *[pm([v["rsft"][s][w]["diff"] for v in vs]) for w in ways]) for s in ("heldout", "train")]
+    if all("diff_family" in v["rsft"]["heldout"][ways[0]] for v in pairs):
+        fams = list(pairs)[0]["rsft"]["heldout"][ways[0]]["diff_family"]
+        out += ["", "Held-out RSFT - SFT per family (mean +- std over seeds):", "", header("last stage", "way", *fams)]
+        for (steps, weight), vs in groups.items():
+            out += [row(f"{steps} steps, lambda {weight:g}", w, *[pm([v["rsft"]["heldout"][w]["diff_family"][f] for v in vs])
+                                                               for f in fams]) for w in ("teacher_sampled", "own_greedy")]
     return out
 
 

@@ -73,12 +73,22 @@ def planner_scores(run, stage, k):
     return {s: {w: z[f"{s}-{w}"] for w in WAYS} for s in ("heldout", "train")}
 
 
-def summary(x, ref=None):
-    """Mean of per-transition rewards and, against a control measured on the same rows, the paired difference."""
+def split_families(run):
+    """{split: the family of each row planner_scores scores}, in its order (heldout_batch's rows)."""
+    D, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
+    rows = {s: torch.linspace(0, len(d["task"]) - 1, len(V["task"])).round().long().numpy() for s, d in (("heldout", V), ("train", D))}
+    return {s: np.array([envs.TASKS[t].family for t in d["task"][rows[s]]]) for s, d in (("heldout", V), ("train", D))}
+
+
+def summary(x, ref=None, family=None):
+    """Mean of per-transition rewards and, against a control measured on the same rows, the paired difference
+    (overall, and per family given each row's family)."""
     out = {"mean": float(x.mean())}
     if ref is not None:
         d = x - ref
         out.update(diff=float(d.mean()), diff_se=float(d.std(ddof=1) / np.sqrt(len(d))))
+        if family is not None:
+            out["diff_family"] = {f: float(d[family == f].mean()) for f in envs.FAMILIES if (family == f).any()}
     return out
 
 
@@ -108,8 +118,9 @@ def main():
             rows[rl_run] = r = {"control": ctl_run, "seed": int(seed), "last_steps": cfg.rsft_steps,
                                 "transitions": len(cells["rsft"]["heldout"]["own_greedy"]), "reward": cfg.reward,
                                 "rl_weight": cfg.rl_weight, "command": command}
+            fam = split_families(rl_run)
             for role in ("start", "sft", "rsft"):
-                r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None)
+                r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s])
                                for w in WAYS} for s in ("heldout", "train")}
             for s in ("heldout", "train"):
                 print(f"{rl_run:16s} {s:8s} " + "  ".join(
