@@ -705,6 +705,14 @@ def rl_objective(r):
     for (steps, weight), vs in groups.items():
         out += [row(f"{steps} steps, lambda {weight:g}: RSFT - SFT over {len(vs)} seeds", "", s,
                     *[pm([v["rsft"][s][w]["diff"] for v in vs]) for w in ways]) for s in ("heldout", "train")]
+    if all("entropy" in v["rsft"]["heldout"] for v in pairs):
+        out += ["", "The image head given the true words: mean entropy per sub-id (nats; 8-bit sub-ids, at most 5.545) and the "
+                "share of the greedy image's sub-ids that moved from the SFT checkpoint's:", "",
+                header("RSFT run", "split", "entropy start / SFT / RSFT", "moved from start: SFT / RSFT", "RSFT differs from SFT")]
+        for run, v in r["pairs"].items():
+            out += [row(f"`{run}`", s, " / ".join(f(v[k][s]["entropy"]) for k in ("start", "sft", "rsft")),
+                        f"{f(v['sft'][s]['argmax_moved'])} / {f(v['rsft'][s]['argmax_moved'])}",
+                        f(v["rsft"][s]["argmax_differs_from_sft"])) for s in ("heldout", "train")]
     if all("diff_family" in v["rsft"]["heldout"][ways[0]] for v in pairs):
         fams = list(pairs)[0]["rsft"]["heldout"][ways[0]]["diff_family"]
         out += ["", "Held-out RSFT - SFT per family (mean +- std over seeds):", "", header("last stage", "way", *fams)]

@@ -550,9 +550,10 @@ def test_attention_probe_reads_uniform_attention_as_uniform_and_a_huge_locality_
 def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_tokens_as_their_reconstruction(parts, monkeypatch):
     """experiments/rl_objective.py: two copies of one planner see the same random numbers in every way, so their
     paired difference is exactly 0; image logits (given the true words) sure of the true next tokens score, sampled
-    and greedy, the reward of those tokens' reconstruction, row by row across chunks."""
+    and greedy, the reward of those tokens' reconstruction, row by row across chunks, with entropy 0 and those tokens
+    as the argmax."""
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
-    from rl_objective import WAYS, scores, summary
+    from rl_objective import WAYS, scores, summary, teacher_stats
     cfg, D, tok, sem = parts
     b = evlp.batch_of(D, torch.arange(6))
     torch.manual_seed(0)
@@ -566,6 +567,8 @@ def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_t
     monkeypatch.setattr(evlp, "sft_loss", sure)
     oracle = scores(model, tok, cfg, b, k=3, chunk=4)
     assert np.allclose(oracle["teacher_sampled"], truth) and np.allclose(oracle["teacher_greedy"], truth)
+    stats = teacher_stats(model, b, chunk=4)
+    assert (stats["argmax"] == b["tgt_next"].numpy()).all() and stats["entropy"].max() < 1e-6
     assert not np.allclose(first["teacher_greedy"], truth), "an untrained planner's images are not the true ones"
 
 

@@ -27,6 +27,7 @@ import envs  # noqa: E402
 import evlp  # noqa: E402
 
 WAYS = ("teacher_sampled", "teacher_greedy", "own_sampled", "own_greedy")
+SPLITS = ("heldout", "train")
 
 
 @torch.no_grad()
@@ -47,6 +48,18 @@ def scores(model, tok, cfg, b, k, chunk=128):
     return {w: torch.cat(v).numpy() for w, v in out.items()}
 
 
+@torch.no_grad()
+def teacher_stats(model, b, chunk=128):
+    """The image head given the true words: each transition's mean entropy per sub-id (nats) and its argmax sub-ids."""
+    ent, top = [], []
+    for i in range(0, len(b["x_t"]), chunk):
+        _, logits = evlp.sft_loss(model, {key: v[i:i + chunk] for key, v in b.items()})   # (B, N, S, C)
+        logp = torch.log_softmax(logits, -1)
+        ent.append(-(logp.exp() * logp).sum(-1).mean((1, 2)))
+        top.append(logits.argmax(-1).to(torch.uint8 if logits.shape[-1] <= 256 else torch.int32))
+    return {"entropy": torch.cat(ent).numpy(), "argmax": torch.cat(top).numpy()}
+
+
 def load(run, stage):
     """A finished run's config, tokenizer and the planner weights of one of its stages, with its data split."""
     cfg = run_config(run)
@@ -62,15 +75,18 @@ def run_config(run):
 
 
 def planner_scores(run, stage, k):
-    """{split: scores()} of a run's planner stage on all its held-out transitions and as many training ones, cached
-    beside the checkpoint (a control shared by several RSFT runs is scored once)."""
+    """{split: {way: scores(), "entropy", "argmax": teacher_stats()}} of a run's planner stage on all its held-out
+    transitions and as many training ones, cached beside the checkpoint (a shared control is scored once)."""
     path = os.path.join("runs", run, f"rl_objective_{stage}_k{k}.npz")
-    if not os.path.exists(path):
+    z = dict(np.load(path)) if os.path.exists(path) else {}
+    if any(f"{s}-argmax" not in z for s in SPLITS):
         cfg, tok, model, D, V = load(run, stage)
-        splits = {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}
-        np.savez(path, **{f"{s}-{w}": x for s, b in splits.items() for w, x in scores(model, tok, cfg, b, k).items()})
-    z = np.load(path)
-    return {s: {w: z[f"{s}-{w}"] for w in WAYS} for s in ("heldout", "train")}
+        for s, b in {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}.items():
+            if f"{s}-own_greedy" not in z:   # caches written before teacher_stats have the rewards already
+                z.update({f"{s}-{w}": x for w, x in scores(model, tok, cfg, b, k).items()})
+            z.update({f"{s}-{key}": x for key, x in teacher_stats(model, b).items()})
+        np.savez(path, **z)
+    return {s: {key: z[f"{s}-{key}"] for key in (*WAYS, "entropy", "argmax")} for s in SPLITS}
 
 
 def split_families(run):
@@ -121,11 +137,17 @@ def main():
             fam = split_families(rl_run)
             for role in ("start", "sft", "rsft"):
                 r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s])
-                               for w in WAYS} for s in ("heldout", "train")}
-            for s in ("heldout", "train"):
+                               for w in WAYS} for s in SPLITS}
+                for s in SPLITS:   # how sure the head is, and how many of the greedy image's sub-ids moved from the start
+                    c = cells[role][s]
+                    r[role][s].update(entropy=float(c["entropy"].mean()),
+                                      argmax_moved=float((c["argmax"] != cells["start"][s]["argmax"]).mean()),
+                                      argmax_differs_from_sft=float((c["argmax"] != cells["sft"][s]["argmax"]).mean()))
+            for s in SPLITS:
                 print(f"{rl_run:16s} {s:8s} " + "  ".join(
                     f"{w} {r['start'][s][w]['mean']:.3f}/{r['sft'][s][w]['mean']:.3f}/{r['rsft'][s][w]['mean']:.3f}"
-                    f" ({r['rsft'][s][w]['diff']:+.3f}+-{r['rsft'][s][w]['diff_se']:.3f})" for w in WAYS))
+                    f" ({r['rsft'][s][w]['diff']:+.3f}+-{r['rsft'][s][w]['diff_se']:.3f})" for w in WAYS)
+                    + "  entropy " + "/".join(f"{r[role][s]['entropy']:.3f}" for role in ("start", "sft", "rsft")))
             os.makedirs(os.path.dirname(args.out), exist_ok=True)
             json.dump(res, open(args.out, "w"), indent=1)
 
