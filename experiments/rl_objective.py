@@ -12,7 +12,8 @@ held-out transition and as many training transitions, in four ways:
   - own_greedy:      the argmax image after its own words (Fig. 6's y-axis, evlp.heldout_reward).
 
 The reward is the one the run trained with (evlp.make_reward_fn). Each planner sees the same random numbers, and
-the differences to the control are paired per transition, with their standard error.
+the differences to the control are paired per transition, with their standard error (and per family). Also the
+image head's mean entropy given the true words, and how many sub-ids of its argmax image moved from the SFT start.
 """
 import argparse
 import json
@@ -92,8 +93,11 @@ def planner_scores(run, stage, k):
 def split_families(run):
     """{split: the family of each row planner_scores scores}, in its order (heldout_batch's rows)."""
     D, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
-    rows = {s: torch.linspace(0, len(d["task"]) - 1, len(V["task"])).round().long().numpy() for s, d in (("heldout", V), ("train", D))}
-    return {s: np.array([envs.TASKS[t].family for t in d["task"][rows[s]]]) for s, d in (("heldout", V), ("train", D))}
+    out = {}
+    for s, d in (("heldout", V), ("train", D)):
+        rows = torch.linspace(0, len(d["task"]) - 1, len(V["task"])).round().long().numpy()
+        out[s] = np.array([envs.TASKS[t].family for t in d["task"][rows]])
+    return out
 
 
 def summary(x, ref=None, family=None):
