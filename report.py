@@ -682,8 +682,10 @@ def compressibility(r, name="compressibility.json", intro=""):
     return out
 
 
-RL_OBJECTIVE = ("Each RSFT run of Fig. 6 (400 last-stage steps, `fig6_s<seed>_rsft`) and of the 3x screen (1200, "
-                "`rsft1200_s<seed>`) against its SFT-only control, and the SFT checkpoint both start from, scored on all "
+RL_OBJECTIVE = ("Each RSFT run of Fig. 6 (400 last-stage steps, `fig6_s<seed>_rsft`), of the 3x screen (1200, "
+                "`rsft1200_s<seed>`) and with a heavier RL term (lambda 4 or 16 in Eq. 5: `python evlp.py --name "
+                "rlw4_s<seed> --seed <seed> --rl_weight 4`, from the default run's stages up to SFT and its policy, "
+                "copied into `runs/<name>/`) against its SFT-only control, and the SFT checkpoint both start from, scored on all "
                 "held-out transitions and as many training ones (spread over the 20 tasks) with the dynamic reward it trains "
                 "on. `teacher`: the image logits given the true action words, as Eq. 4 samples them in training; `own`: "
                 "after the planner's own greedy words (`plan()`, as in closed loop); `sampled`: mean over K = 8 samples; "
@@ -703,7 +705,7 @@ def rl_objective(r):
     last_stage = lambda v: (v["last_steps"], v.get("rl_weight", 1.0))   # rows before rl_weight was recorded: lambda 1
     groups = {key: [v for v in pairs if last_stage(v) == key] for key in sorted(set(map(last_stage, pairs)))}
     for (steps, weight), vs in groups.items():
-        out += [row(f"{steps} steps, lambda {weight:g}: RSFT - SFT over {len(vs)} seeds", "", s,
+        out += [row(f"{steps} steps, lambda {weight:g}: RSFT - SFT over {len(vs)} seed{'s' * (len(vs) > 1)}", "", s,
                     *[pm([v["rsft"][s][w]["diff"] for v in vs]) for w in ways]) for s in ("heldout", "train")]
     if all("entropy" in v["rsft"]["heldout"] for v in pairs):
         out += ["", "The image head given the true words: mean entropy per sub-id (nats; 8-bit sub-ids, at most 5.545) and the "
