@@ -709,18 +709,27 @@ def rl_objective(r):
                     *[pm([v["rsft"][s][w]["diff"] for v in vs]) for w in ways]) for s in ("heldout", "train")]
     if all("entropy" in v["rsft"]["heldout"] for v in pairs):
         out += ["", "The image head given the true words: mean entropy per sub-id (nats; 8-bit sub-ids, at most 5.545) and the "
-                "share of the greedy image's sub-ids that moved from the SFT checkpoint's:", "",
-                header("RSFT run", "split", "entropy start / SFT / RSFT", "moved from start: SFT / RSFT", "RSFT differs from SFT")]
+                "share of the greedy image's sub-ids that moved from the SFT checkpoint's; after the planner's own words, the "
+                "share of the greedy image's sub-ids that differ from x_t's (how much it imagines changing; the true next "
+                "frame's share beside it):", "",
+                header("RSFT run", "split", "entropy start / SFT / RSFT", "moved from start: SFT / RSFT", "RSFT differs from SFT",
+                       "own greedy changed vs x_t: start / SFT / RSFT (true)")]
         for run, v in r["pairs"].items():
             out += [row(f"`{run}`", s, " / ".join(f(v[k][s]["entropy"]) for k in ("start", "sft", "rsft")),
                         f"{f(v['sft'][s]['argmax_moved'])} / {f(v['rsft'][s]['argmax_moved'])}",
-                        f(v["rsft"][s]["argmax_differs_from_sft"])) for s in ("heldout", "train")]
+                        f(v["rsft"][s]["argmax_differs_from_sft"]),
+                        " / ".join(f(v[k][s].get("changed")) for k in ("start", "sft", "rsft"))
+                        + f" ({f(v.get('true_changed', {}).get(s))})") for s in ("heldout", "train")]
     if all("diff_family" in v["rsft"]["heldout"][ways[0]] for v in pairs):
         fams = list(pairs)[0]["rsft"]["heldout"][ways[0]]["diff_family"]
         out += ["", "Held-out RSFT - SFT per family (mean +- std over seeds):", "", header("last stage", "way", *fams)]
         for (steps, weight), vs in groups.items():
             out += [row(f"{steps} steps, lambda {weight:g}", w, *[pm([v["rsft"]["heldout"][w]["diff_family"][f] for v in vs])
                                                                for f in fams]) for w in ("teacher_sampled", "own_greedy")]
+            if all("changed_family" in v["rsft"]["heldout"] for v in vs):
+                out.append(row(f"{steps} steps, lambda {weight:g}", "own greedy changed vs x_t",
+                               *[pm([v["rsft"]["heldout"]["changed_family"][f] - v["sft"]["heldout"]["changed_family"][f]
+                                     for v in vs]) for f in fams]))
     return out
 
 

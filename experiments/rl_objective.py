@@ -13,7 +13,8 @@ held-out transition and as many training transitions, in four ways:
 
 The reward is the one the run trained with (evlp.make_reward_fn). Each planner sees the same random numbers, and
 the differences to the control are paired per transition, with their standard error (and per family). Also the
-image head's mean entropy given the true words, and how many sub-ids of its argmax image moved from the SFT start.
+image head's mean entropy given the true words, how many sub-ids of its argmax image moved from the SFT start, and
+how many sub-ids of the greedy image after its own words differ from x_t's (how much it imagines changing).
 """
 import argparse
 import json
@@ -61,6 +62,20 @@ def teacher_stats(model, b, chunk=128):
     return {"entropy": torch.cat(ent).numpy(), "argmax": torch.cat(top).numpy()}
 
 
+@torch.no_grad()
+def imagined_change(model, tok, cfg, b, chunk=128):
+    """Each transition's share of sub-ids in which the greedy image after the planner's own words differs from
+    x_t's tokens (how much it imagines changing), and the same share for the true next frame's tokens."""
+    out, true = [], []
+    for i in range(0, len(b["x_t"]), chunk):
+        c = {key: v[i:i + chunk] for key, v in b.items()}
+        _, ids = model.plan(c["x_t"], c["instr"], k=1, greedy=True, text=cfg.plan_text)    # (B, 1, N, S)
+        x_t = evlp.ids_to_targets(tok.encode(c["x_t"]), cfg)                               # (B, N, S)
+        out.append((ids[:, 0] != x_t).float().mean((1, 2)))
+        true.append((c["tgt_next"] != x_t).float().mean((1, 2)))
+    return torch.cat(out).numpy(), torch.cat(true).numpy()
+
+
 def load(run, stage):
     """A finished run's config, tokenizer and the planner weights of one of its stages, with its data split."""
     cfg = run_config(run)
@@ -76,18 +91,21 @@ def run_config(run):
 
 
 def planner_scores(run, stage, k):
-    """{split: {way: scores(), "entropy", "argmax": teacher_stats()}} of a run's planner stage on all its held-out
-    transitions and as many training ones, cached beside the checkpoint (a shared control is scored once)."""
+    """{split: {way: scores(), "entropy", "argmax": teacher_stats(), "changed", "true_changed": imagined_change()}}
+    of a run's planner stage on all its held-out transitions and as many training ones, cached beside the checkpoint
+    (a shared control is scored once; an older cache gets only what it lacks)."""
     path = os.path.join("runs", run, f"rl_objective_{stage}_k{k}.npz")
     z = dict(np.load(path)) if os.path.exists(path) else {}
-    if any(f"{s}-argmax" not in z for s in SPLITS):
+    if any(f"{s}-changed" not in z for s in SPLITS):
         cfg, tok, model, D, V = load(run, stage)
         for s, b in {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}.items():
-            if f"{s}-own_greedy" not in z:   # caches written before teacher_stats have the rewards already
+            if f"{s}-own_greedy" not in z:
                 z.update({f"{s}-{w}": x for w, x in scores(model, tok, cfg, b, k).items()})
-            z.update({f"{s}-{key}": x for key, x in teacher_stats(model, b).items()})
+            if f"{s}-argmax" not in z:
+                z.update({f"{s}-{key}": x for key, x in teacher_stats(model, b).items()})
+            z[f"{s}-changed"], z[f"{s}-true_changed"] = imagined_change(model, tok, cfg, b)
         np.savez(path, **z)
-    return {s: {key: z[f"{s}-{key}"] for key in (*WAYS, "entropy", "argmax")} for s in SPLITS}
+    return {s: {key: z[f"{s}-{key}"] for key in (*WAYS, "entropy", "argmax", "changed", "true_changed")} for s in SPLITS}
 
 
 def split_families(run):
@@ -138,6 +156,7 @@ def main():
             rows[rl_run] = r = {"control": ctl_run, "seed": int(seed), "last_steps": cfg.rsft_steps,
                                 "transitions": len(cells["rsft"]["heldout"]["own_greedy"]), "reward": cfg.reward,
                                 "rl_weight": cfg.rl_weight, "command": command}
+            r["true_changed"] = {s: float(cells["rsft"][s]["true_changed"].mean()) for s in SPLITS}
             fam = split_families(rl_run)
             for role in ("start", "sft", "rsft"):
                 r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s])
@@ -146,7 +165,10 @@ def main():
                     c = cells[role][s]
                     r[role][s].update(entropy=float(c["entropy"].mean()),
                                       argmax_moved=float((c["argmax"] != cells["start"][s]["argmax"]).mean()),
-                                      argmax_differs_from_sft=float((c["argmax"] != cells["sft"][s]["argmax"]).mean()))
+                                      argmax_differs_from_sft=float((c["argmax"] != cells["sft"][s]["argmax"]).mean()),
+                                      changed=float(c["changed"].mean()),
+                                      changed_family={f: float(c["changed"][fam[s] == f].mean()) for f in envs.FAMILIES
+                                                      if (fam[s] == f).any()})
             for s in SPLITS:
                 print(f"{rl_run:16s} {s:8s} " + "  ".join(
                     f"{w} {r['start'][s][w]['mean']:.3f}/{r['sft'][s][w]['mean']:.3f}/{r['rsft'][s][w]['mean']:.3f}"
