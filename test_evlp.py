@@ -553,7 +553,7 @@ def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_t
     and greedy, the reward of those tokens' reconstruction, row by row across chunks, with entropy 0 and those tokens
     as the argmax; a planner imagining x_t itself changes no sub-id, one imagining the true next frame as many as it."""
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
-    from rl_objective import WAYS, imagined_change, scores, summary, teacher_stats
+    from rl_objective import WAYS, scores, summary, teacher_stats
     cfg, D, tok, sem = parts
     b = evlp.batch_of(D, torch.arange(6))
     torch.manual_seed(0)
@@ -572,9 +572,9 @@ def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_t
     assert not np.allclose(first["teacher_greedy"], truth), "an untrained planner's images are not the true ones"
     x_t = evlp.ids_to_targets(tok.encode(b["x_t"]), cfg)
     for image, share in ((x_t, 0.0), (b["tgt_next"], (b["tgt_next"] != x_t).float().mean((1, 2)).numpy())):
-        chunks = iter(image.split(4))
-        model.plan = lambda x, instr, **kw: (None, next(chunks)[:, None])   # a planner that imagines `image`, chunk by chunk
-        changed, true = imagined_change(model, tok, cfg, b, chunk=4)
+        model.plan = lambda x, instr, k=1, **kw: (None, image[:, None].expand(-1, k, -1, -1))   # imagines `image`
+        out = scores(model, tok, cfg, b, k=3, chunk=6)
+        changed, true = out["changed"], out["true_changed"]
         assert np.allclose(changed, share) and np.allclose(true, (b["tgt_next"] != x_t).float().mean((1, 2)).numpy())
 
 

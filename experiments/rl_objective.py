@@ -34,9 +34,11 @@ SPLITS = ("heldout", "train")
 
 @torch.no_grad()
 def scores(model, tok, cfg, b, k, chunk=128):
-    """{way: (n,) per-transition reward (sampled: mean over the K samples)} for batch b, seeded per chunk."""
+    """{way: (n,) per-transition reward (sampled: mean over the K samples)} for batch b, seeded per chunk; also
+    "changed", each transition's share of sub-ids in which the own greedy image differs from x_t's tokens (how much
+    it imagines changing), and "true_changed", the same share for the true next frame's tokens."""
     reward_fn = evlp.make_reward_fn(tok, cfg)
-    out = {w: [] for w in WAYS}
+    out = {w: [] for w in (*WAYS, "changed", "true_changed")}
     for i in range(0, len(b["x_t"]), chunk):
         c = {key: v[i:i + chunk] for key, v in b.items()}
         torch.manual_seed(i)   # the same random numbers for every planner scored
@@ -47,6 +49,9 @@ def scores(model, tok, cfg, b, k, chunk=128):
         out["own_sampled"].append(reward_fn(ids, c).mean(1))
         _, ids = model.plan(c["x_t"], c["instr"], k=1, greedy=True, text=cfg.plan_text)
         out["own_greedy"].append(reward_fn(ids, c)[:, 0])
+        x_t = evlp.ids_to_targets(tok.encode(c["x_t"]), cfg)                     # (B, N, S)
+        out["changed"].append((ids[:, 0] != x_t).float().mean((1, 2)))
+        out["true_changed"].append((c["tgt_next"] != x_t).float().mean((1, 2)))
     return {w: torch.cat(v).numpy() for w, v in out.items()}
 
 
@@ -60,20 +65,6 @@ def teacher_stats(model, b, chunk=128):
         ent.append(-(logp.exp() * logp).sum(-1).mean((1, 2)))
         top.append(logits.argmax(-1).to(torch.uint8 if logits.shape[-1] <= 256 else torch.int32))
     return {"entropy": torch.cat(ent).numpy(), "argmax": torch.cat(top).numpy()}
-
-
-@torch.no_grad()
-def imagined_change(model, tok, cfg, b, chunk=128):
-    """Each transition's share of sub-ids in which the greedy image after the planner's own words differs from
-    x_t's tokens (how much it imagines changing), and the same share for the true next frame's tokens."""
-    out, true = [], []
-    for i in range(0, len(b["x_t"]), chunk):
-        c = {key: v[i:i + chunk] for key, v in b.items()}
-        _, ids = model.plan(c["x_t"], c["instr"], k=1, greedy=True, text=cfg.plan_text)    # (B, 1, N, S)
-        x_t = evlp.ids_to_targets(tok.encode(c["x_t"]), cfg)                               # (B, N, S)
-        out.append((ids[:, 0] != x_t).float().mean((1, 2)))
-        true.append((c["tgt_next"] != x_t).float().mean((1, 2)))
-    return torch.cat(out).numpy(), torch.cat(true).numpy()
 
 
 def load(run, stage):
@@ -91,21 +82,17 @@ def run_config(run):
 
 
 def planner_scores(run, stage, k):
-    """{split: {way: scores(), "entropy", "argmax": teacher_stats(), "changed", "true_changed": imagined_change()}}
-    of a run's planner stage on all its held-out transitions and as many training ones, cached beside the checkpoint
-    (a shared control is scored once; an older cache gets only what it lacks)."""
+    """{split: {**scores(), **teacher_stats()}} of a run's planner stage on all its held-out transitions and as many
+    training ones, cached beside the checkpoint (a shared control is scored once)."""
+    keys = (*WAYS, "changed", "true_changed", "entropy", "argmax")
     path = os.path.join("runs", run, f"rl_objective_{stage}_k{k}.npz")
     z = dict(np.load(path)) if os.path.exists(path) else {}
-    if any(f"{s}-changed" not in z for s in SPLITS):
+    if any(f"{s}-{key}" not in z for s in SPLITS for key in keys):   # a cache from older code is scored again
         cfg, tok, model, D, V = load(run, stage)
         for s, b in {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}.items():
-            if f"{s}-own_greedy" not in z:
-                z.update({f"{s}-{w}": x for w, x in scores(model, tok, cfg, b, k).items()})
-            if f"{s}-argmax" not in z:
-                z.update({f"{s}-{key}": x for key, x in teacher_stats(model, b).items()})
-            z[f"{s}-changed"], z[f"{s}-true_changed"] = imagined_change(model, tok, cfg, b)
+            z.update({f"{s}-{key}": x for key, x in {**scores(model, tok, cfg, b, k), **teacher_stats(model, b)}.items()})
         np.savez(path, **z)
-    return {s: {key: z[f"{s}-{key}"] for key in (*WAYS, "entropy", "argmax", "changed", "true_changed")} for s in SPLITS}
+    return {s: {key: z[f"{s}-{key}"] for key in keys} for s in SPLITS}
 
 
 def split_families(run):
