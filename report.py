@@ -730,6 +730,14 @@ def rl_objective(r):
                 out.append(row(f"{steps} steps, lambda {weight:g}", "own greedy changed vs x_t",
                                *[pm([v["rsft"]["heldout"]["changed_family"][f] - v["sft"]["heldout"]["changed_family"][f]
                                      for v in vs]) for f in fams]))
+    if all("diff_by_start_quartile" in v["rsft"]["heldout"][ways[0]] for v in pairs):
+        out += ["", "RSFT - SFT by quartile of each transition's reward at the shared SFT start, in the same way (Q1: the "
+                "quarter the start did worst on; binned on the start so that the control's own per-row luck stays out of "
+                "the bins; mean +- std over seeds):", "", header("last stage", "split", "way", "Q1", "Q2", "Q3", "Q4")]
+        for (steps, weight), vs in groups.items():
+            out += [row(f"{steps} steps, lambda {weight:g}", s, w, *[pm([v["rsft"][s][w]["diff_by_start_quartile"][q]
+                                                                        for v in vs]) for q in range(4)])
+                    for s in ("heldout", "train") for w in ("teacher_greedy", "own_greedy")]
     return out
 
 

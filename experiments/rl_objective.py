@@ -105,15 +105,20 @@ def split_families(run):
     return out
 
 
-def summary(x, ref=None, family=None):
+def summary(x, ref=None, family=None, start=None):
     """Mean of per-transition rewards and, against a control measured on the same rows, the paired difference
-    (overall, and per family given each row's family)."""
+    (overall, per family given each row's family, and per quartile of the rows' reward at the shared start: whether
+    the gain goes to the transitions the SFT checkpoint did worst on; binning on the start, not on the control, keeps
+    the control's own per-row luck out of the bins)."""
     out = {"mean": float(x.mean())}
     if ref is not None:
         d = x - ref
         out.update(diff=float(d.mean()), diff_se=float(d.std(ddof=1) / np.sqrt(len(d))))
         if family is not None:
             out["diff_family"] = {f: float(d[family == f].mean()) for f in envs.FAMILIES if (family == f).any()}
+        if start is not None:
+            quartile = np.digitize(start, np.quantile(start, [0.25, 0.5, 0.75]))
+            out["diff_by_start_quartile"] = [float(d[quartile == q].mean()) for q in range(4)]
     return out
 
 
@@ -124,6 +129,7 @@ def main():
     ap.add_argument("--seeds", default="0,1,2")
     ap.add_argument("--k", type=int, default=8, help="samples per transition in the sampled ways")
     ap.add_argument("--out", default="results/rl_objective.json")
+    ap.add_argument("--resummarize", action="store_true", help="recompute pairs already in --out from their caches")
     args = ap.parse_args()
     torch.set_num_threads(2)
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
@@ -135,19 +141,19 @@ def main():
     for seed in args.seeds.split(","):
         for pair in args.pairs.split(","):
             rl_run, ctl_run = (r.format(seed=seed) for r in pair.split(":"))
-            if rl_run in rows:
+            if rl_run in rows and not args.resummarize:
                 continue
             cells = {role: planner_scores(run, stage, args.k) for role, run, stage in (
                 ("start", ctl_run, "planner_sft"), ("sft", ctl_run, "planner_sft_more"), ("rsft", rl_run, "planner_rsft"))}
             cfg = run_config(rl_run)
             rows[rl_run] = r = {"control": ctl_run, "seed": int(seed), "last_steps": cfg.rsft_steps,
                                 "transitions": len(cells["rsft"]["heldout"]["own_greedy"]), "reward": cfg.reward,
-                                "rl_weight": cfg.rl_weight, "command": command}
+                                "rl_weight": cfg.rl_weight, "command": rows.get(rl_run, {}).get("command", command)}
             r["true_changed"] = {s: float(cells["rsft"][s]["true_changed"].mean()) for s in SPLITS}
             fam = split_families(rl_run)
             for role in ("start", "sft", "rsft"):
-                r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s])
-                               for w in WAYS} for s in SPLITS}
+                r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s],
+                                          cells["start"][s][w] if role == "rsft" else None) for w in WAYS} for s in SPLITS}
                 for s in SPLITS:   # how sure the head is, and how many of the greedy image's sub-ids moved from the start
                     c = cells[role][s]
                     r[role][s].update(entropy=float(c["entropy"].mean()),
