@@ -14,7 +14,8 @@ held-out transition and as many training transitions, in four ways:
 The reward is the one the run trained with (evlp.make_reward_fn). Each planner sees the same random numbers, and
 the differences to the control are paired per transition, with their standard error (and per family). Also the
 image head's mean entropy given the true words, how many sub-ids of its argmax image moved from the SFT start, and
-how many sub-ids of the greedy image after its own words differ from x_t's (how much it imagines changing).
+how many sub-ids of the greedy image after its own words differ from x_t's (how much it imagines changing), and
+each difference per quartile of the transitions' reward at the SFT start (does the gain go where the start did worst).
 """
 import argparse
 import json
