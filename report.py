@@ -738,6 +738,16 @@ def rl_objective(r):
             out += [row(f"{steps} steps, lambda {weight:g}", s, w, *[pm([v["rsft"][s][w]["diff_by_start_quartile"][q]
                                                                         for v in vs]) for q in range(4)])
                     for s in ("heldout", "train") for w in ("teacher_greedy", "own_greedy")]
+    if all("diff_by_words" in v["rsft"]["heldout"][ways[0]] for v in pairs):
+        verdicts = ("both_right", "both_wrong")
+        out += ["", "RSFT - SFT on the transitions where both planners' own greedy words are right, and where both are "
+                "wrong (given the true words, `teacher`, or after their own, `own`; the rest, where they disagree, left "
+                "out; share of the transitions in brackets; mean +- std over seeds):", "",
+                header("last stage", "split", "way", *(v.replace("_", " ") for v in verdicts))]
+        for (steps, weight), vs in groups.items():
+            out += [row(f"{steps} steps, lambda {weight:g}", s, w, *[
+                f"{pm([v['rsft'][s][w]['diff_by_words'][k] for v in vs])} ({f(statistics.mean(v['words_verdict'][s][k] for v in vs))})"
+                for k in verdicts]) for s in ("heldout", "train") for w in ("teacher_greedy", "own_greedy")]
     return out
 
 

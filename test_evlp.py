@@ -551,10 +551,11 @@ def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_t
     """experiments/rl_objective.py: two copies of one planner see the same random numbers in every way, so their
     paired difference is exactly 0; image logits (given the true words) sure of the true next tokens score, sampled
     and greedy, the reward of those tokens' reconstruction, row by row across chunks, with entropy 0 and those tokens
-    as the argmax; a gain where the start scored lowest lands in the first start quartile; a planner imagining x_t
+    as the argmax; a gain where the start scored lowest lands in the first start quartile, and each row's gain in its
+    words verdict; a planner saying the true words is right on every row; a planner imagining x_t
     itself changes no sub-id, one imagining the true next frame as many as it."""
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
-    from rl_objective import WAYS, scores, summary, teacher_stats
+    from rl_objective import WAYS, scores, summary, teacher_stats, words_exact
     cfg, D, tok, sem = parts
     b = evlp.batch_of(D, torch.arange(6))
     torch.manual_seed(0)
@@ -565,6 +566,14 @@ def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_t
         assert summary(first[w], again[w])["diff"] == 0.0 and summary(first[w], again[w])["diff_se"] == 0.0, w
     start = np.arange(8.0)[::-1]   # a gain only where the start scored lowest lands in the first quartile
     assert summary(np.where(start < 2, 1.0, 0.0), np.zeros(8), start=start)["diff_by_start_quartile"] == [1, 0, 0, 0]
+    words = np.array(["both_right", "both_wrong", "split", "both_wrong"])
+    assert summary(np.array([1.0, 2, 5, 4]), np.zeros(4), words=words)["diff_by_words"] == {"both_right": 1, "both_wrong": 3}
+    right = copy.deepcopy(model)
+    right.plan = lambda x, instr, **kw: (b["act"], None)   # says every transition's true words
+    assert words_exact(right, b, chunk=6).all()
+    right.plan = lambda x, instr, **kw: (b["act"].roll(1, 0), None)   # another transition's words
+    assert (words_exact(right, b, chunk=6) == [evlp.VOCAB.decode(a) == evlp.VOCAB.decode(c) for a, c in
+                                               zip(b["act"].tolist(), b["act"].roll(1, 0).tolist())]).all()
     truth = evlp.make_reward_fn(tok, cfg)(b["tgt_next"][:, None], b)[:, 0].numpy()
     sure = lambda model, c: (None, 50.0 * torch.nn.functional.one_hot(c["tgt_next"], 2 ** cfg.head_bits).float())
     monkeypatch.setattr(evlp, "sft_loss", sure)

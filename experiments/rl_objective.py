@@ -15,7 +15,8 @@ The reward is the one the run trained with (evlp.make_reward_fn). Each planner s
 the differences to the control are paired per transition, with their standard error (and per family). Also the
 image head's mean entropy given the true words, how many sub-ids of its argmax image moved from the SFT start, and
 how many sub-ids of the greedy image after its own words differ from x_t's (how much it imagines changing), and
-each difference per quartile of the transitions' reward at the SFT start (does the gain go where the start did worst).
+each difference per quartile of the transitions' reward at the SFT start (does the gain go where the start did worst)
+and split by whether both planners' own words are right or both wrong.
 """
 import argparse
 import json
@@ -68,6 +69,17 @@ def teacher_stats(model, b, chunk=128):
     return {"entropy": torch.cat(ent).numpy(), "argmax": torch.cat(top).numpy()}
 
 
+@torch.no_grad()
+def words_exact(model, b, chunk=256):
+    """Whether the planner's own greedy action words (model.plan, as in closed loop) are each transition's true ones."""
+    truth = [evlp.VOCAB.decode(a) for a in b["act"].tolist()]
+    hits = []
+    for i in range(0, len(truth), chunk):
+        act, _ = model.plan(b["x_t"][i:i + chunk], b["instr"][i:i + chunk], text=True, image=False)
+        hits += [evlp.VOCAB.decode(a) == t for a, t in zip(act.tolist(), truth[i:i + chunk])]
+    return np.array(hits)
+
+
 def load(run, stage):
     """A finished run's config, tokenizer and the planner weights of one of its stages, with its data split."""
     cfg = run_config(run)
@@ -96,6 +108,17 @@ def planner_scores(run, stage, k):
     return {s: {key: z[f"{s}-{key}"] for key in keys} for s in SPLITS}
 
 
+def planner_words(run, stage):
+    """{split: words_exact()} of a run's planner stage on planner_scores' rows, cached beside the checkpoint."""
+    path = os.path.join("runs", run, f"rl_objective_{stage}_words.npz")
+    if not os.path.exists(path):
+        cfg, tok, model, D, V = load(run, stage)
+        np.savez(path, **{s: words_exact(model, b) for s, b in {
+            "heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}.items()})
+    z = np.load(path)
+    return {s: z[s] for s in SPLITS}
+
+
 def split_families(run):
     """{split: the family of each row planner_scores scores}, in its order (heldout_batch's rows)."""
     D, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
@@ -106,11 +129,12 @@ def split_families(run):
     return out
 
 
-def summary(x, ref=None, family=None, start=None):
+def summary(x, ref=None, family=None, start=None, words=None):
     """Mean of per-transition rewards and, against a control measured on the same rows, the paired difference
     (overall, per family given each row's family, and per quartile of the rows' reward at the shared start: whether
     the gain goes to the transitions the SFT checkpoint did worst on; binning on the start, not on the control, keeps
-    the control's own per-row luck out of the bins)."""
+    the control's own per-row luck out of the bins), and per verdict on the planners' own words (`words`: each row's
+    "both_right", "both_wrong" or "split")."""
     out = {"mean": float(x.mean())}
     if ref is not None:
         d = x - ref
@@ -120,6 +144,8 @@ def summary(x, ref=None, family=None, start=None):
         if start is not None:
             quartile = np.digitize(start, np.quantile(start, [0.25, 0.5, 0.75]))
             out["diff_by_start_quartile"] = [float(d[quartile == q].mean()) for q in range(4)]
+        if words is not None:
+            out["diff_by_words"] = {v: float(d[words == v].mean()) for v in ("both_right", "both_wrong") if (words == v).any()}
     return out
 
 
@@ -152,15 +178,23 @@ def main():
                                 "rl_weight": cfg.rl_weight, "command": rows.get(rl_run, {}).get("command", command)}
             r["true_changed"] = {s: float(cells["rsft"][s]["true_changed"].mean()) for s in SPLITS}
             fam = split_families(rl_run)
+            ok = {role: planner_words(run, stage) for role, run, stage in (
+                ("sft", ctl_run, "planner_sft_more"), ("rsft", rl_run, "planner_rsft"))}
+            verdict = {s: np.where(ok["sft"][s] & ok["rsft"][s], "both_right",
+                                   np.where(~ok["sft"][s] & ~ok["rsft"][s], "both_wrong", "split")) for s in SPLITS}
+            r["words_verdict"] = {s: {v: float((verdict[s] == v).mean()) for v in ("both_right", "both_wrong", "split")}
+                                  for s in SPLITS}
             for role in ("start", "sft", "rsft"):
                 r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s],
-                                          cells["start"][s][w] if role == "rsft" else None) for w in WAYS} for s in SPLITS}
+                                          *((cells["start"][s][w], verdict[s]) if role == "rsft" else ()))
+                               for w in WAYS} for s in SPLITS}
                 for s in SPLITS:   # how sure the head is, and how many of the greedy image's sub-ids moved from the start
                     c = cells[role][s]
                     r[role][s].update(entropy=float(c["entropy"].mean()),
                                       argmax_moved=float((c["argmax"] != cells["start"][s]["argmax"]).mean()),
                                       argmax_differs_from_sft=float((c["argmax"] != cells["sft"][s]["argmax"]).mean()),
                                       changed=float(c["changed"].mean()),
+                                      **({"words_exact": float(ok[role][s].mean())} if role in ok else {}),
                                       changed_family={f: float(c["changed"][fam[s] == f].mean()) for f in envs.FAMILIES
                                                       if (fam[s] == f).any()})
             for s in SPLITS:
