@@ -184,10 +184,10 @@ def main():
                                    np.where(~ok["sft"][s] & ~ok["rsft"][s], "both_wrong", "split")) for s in SPLITS}
             r["words_verdict"] = {s: {v: float((verdict[s] == v).mean()) for v in ("both_right", "both_wrong", "split")}
                                   for s in SPLITS}
-            for role in ("start", "sft", "rsft"):
+            for role in ("start", "sft", "rsft"):   # (start - SFT binned on the start itself would regress to the mean)
+                bins = lambda s, w: {"start": cells["start"][s][w], "words": verdict[s]} if role == "rsft" else {}
                 r[role] = {s: {w: summary(cells[role][s][w], cells["sft"][s][w] if role != "sft" else None, fam[s],
-                                          *((cells["start"][s][w], verdict[s]) if role == "rsft" else ()))
-                               for w in WAYS} for s in SPLITS}
+                                          **bins(s, w)) for w in WAYS} for s in SPLITS}
                 for s in SPLITS:   # how sure the head is, and how many of the greedy image's sub-ids moved from the start
                     c = cells[role][s]
                     r[role][s].update(entropy=float(c["entropy"].mean()),
