@@ -102,6 +102,8 @@ class Config:
     generate: bool = True           # False = "w/o Gen": language planner only
     plan_text: bool = True          # False = visual planner only (subgoal images, no text)
     ar: bool = False                # True = EVLP-AR: autoregressive image tokens with a KV cache
+    maskgit_steps: int = 0          # > 0 = MaskGIT-style decoding in T steps, the multi-step reference (table 6's diffusion
+                                    # row); training then gives the queries a random share of the true sub-ids
     query_from_image: bool = False  # not in the paper: each query starts from x_t's token at its position (a copy prior)
     query_locality: float = 0.0     # not in the paper: > 0 = initial learnable attention bias (per layer and head) from
                                     # each query to x_t's token at its own grid position (a locality prior)
@@ -499,8 +501,11 @@ class EVLP(nn.Module):
                 raise ValueError("copy_logit is a one-pass head prior (EVLP-AR has no x_t ids at its steps)")
             self.copy_tok = copy.deepcopy(tokenizer).requires_grad_(False)   # frozen: codes x_t as the targets are coded
             self.copy_gain = nn.Parameter(torch.full((cfg.n_sub,), float(cfg.copy_logit)))
-        if cfg.ar:   # EVLP-AR reads the previous position's sub-ids back in
+        if cfg.ar and cfg.maskgit_steps:
+            raise ValueError("ar and maskgit_steps are two decoders of the image tokens: choose one")
+        if cfg.ar or cfg.maskgit_steps:   # EVLP-AR and MaskGIT read sub-ids back in
             self.sub_embed = nn.Embedding(cfg.n_sub * n_cls, d)
+        if cfg.ar:
             self.img_bos = nn.Parameter(torch.randn(d) * 0.02)
 
     # --- sequence assembly
@@ -522,12 +527,15 @@ class EVLP(nn.Module):
             kinds += [-1] * ids.shape[1]
         return torch.cat(parts, 1), kinds, torch.cat(valid, 1)
 
-    def _image_inputs(self, B, prev_targets=None, frame=None):
+    def _image_inputs(self, B, prev_targets=None, frame=None, known=None):
         """Query block (one-pass) or, for AR, [<img-bos>, embedded positions 0..N-2] (causal). frame: x_t's
-        context tokens (B, N, d), added to the queries under query_from_image."""
+        context tokens (B, N, d), added to the queries under query_from_image. known (B, N): MaskGIT's decided
+        positions, whose sub-ids (prev_targets) enter their queries."""
         if not self.cfg.ar:
-            q = self.queries + (frame if self.cfg.query_from_image else self.grid_pos)
-            return q.expand(B, -1, -1), [QUERY] * self.cfg.n_pos
+            q = (self.queries + (frame if self.cfg.query_from_image else self.grid_pos)).expand(B, -1, -1)
+            if known is not None:
+                q = q + self._embed_sub(prev_targets) * known[..., None]
+            return q, [QUERY] * self.cfg.n_pos
         emb = self._embed_sub(prev_targets[:, :-1])
         x = torch.cat([self.img_bos.expand(B, 1, -1), emb], 1) + self.grid_pos
         return x, [-1] * self.cfg.n_pos
@@ -575,7 +583,10 @@ class EVLP(nn.Module):
         x, kinds, valid = self.context(images, task, instr, act_in)
         n_ctx = x.shape[1]
         if want_image:
-            q, qk = self._image_inputs(x.shape[0], image_targets, x[:, :self.cfg.n_pos])
+            known = None
+            if self.cfg.maskgit_steps and self.training and image_targets is not None:
+                known = maskgit_training_known(x.shape[0], self.cfg.n_pos, x.device)
+            q, qk = self._image_inputs(x.shape[0], image_targets, x[:, :self.cfg.n_pos], known)
             x, kinds = torch.cat([x, q], 1), kinds + qk
             valid = torch.cat([valid, torch.ones(q.shape[:2], dtype=torch.bool, device=q.device)], 1)
         h = self.run(x, kinds, valid)
@@ -614,6 +625,8 @@ class EVLP(nn.Module):
             x0, k0, v0 = x[:, :0], [], valid[:, :0]
         if self.cfg.ar:
             return act, self._ar_sample(x0, k0, v0, cache, B, k, greedy)
+        if self.cfg.maskgit_steps:
+            return act, self._maskgit_sample(x0, k0, v0, cache, images, frame, k, greedy)
         q, qk = self._image_inputs(B, frame=frame)
         ones = torch.ones(q.shape[:2], dtype=torch.bool, device=dev)
         h = self.run(torch.cat([x0, q], 1), k0 + qk, torch.cat([v0, ones], 1), cache)
@@ -637,6 +650,37 @@ class EVLP(nn.Module):
             if i + 1 < self.cfg.n_pos:
                 tok = self._embed_sub(ids[:, None]) + self.grid_pos[i + 1]
         return torch.stack(out, 1).view(B, k, self.cfg.n_pos, -1)
+
+    def _maskgit_sample(self, x0, k0, v0, cache, images, frame, k, greedy):
+        """MaskGIT-style decoding (Chang et al. 2022), the multi-step reference: T passes of the query block over
+        the cached context. Each pass samples every undecided position, keeps the most confident ones up to a
+        cosine schedule's count and feeds their sub-ids back in; after T passes every position is decided."""
+        N, T = self.cfg.n_pos, self.cfg.maskgit_steps
+        if x0.shape[1]:
+            self.run(x0, k0, v0, cache)
+        rep = lambda t: t.repeat_interleave(k, 0)   # K samples share the context: B -> B * K rows
+        prefix = {"valid": rep(cache["valid"]), "layers": [{n: rep(t) for n, t in l.items()} for l in cache["layers"]]}
+        images, frame = rep(images), rep(frame)
+        ids = torch.zeros(len(frame), N, self.cfg.n_sub, dtype=torch.long, device=frame.device)   # (B*K, N, S)
+        known = torch.zeros(len(frame), N, dtype=torch.bool, device=frame.device)
+        for t in range(1, T + 1):
+            q, qk = self._image_inputs(len(frame), ids, frame, known)
+            step = {"valid": prefix["valid"], "layers": [dict(l) for l in prefix["layers"]]}   # queries stay uncached
+            logits = self.image_logits(self.run(q, qk, torch.ones_like(known), step), images)     # (B*K, N, S, C)
+            new = logits.argmax(-1) if greedy else torch.distributions.Categorical(logits=logits).sample()
+            conf = F.log_softmax(logits, -1).gather(-1, new[..., None]).squeeze(-1).sum(-1)       # (B*K, N)
+            n_known = N - math.floor(N * math.cos(math.pi / 2 * t / T))                          # N after step T
+            keep = conf.masked_fill(known, float("inf")).argsort(1, descending=True).argsort(1) < n_known
+            ids = torch.where((keep & ~known)[..., None], new, ids)
+            known = keep
+        return ids.view(-1, k, N, self.cfg.n_sub)
+
+
+def maskgit_training_known(B, N, device):
+    """MaskGIT's training mask: per row, ceil(cos(pi/2 u) N) positions hidden (u ~ U[0, 1)), the rest given.
+    Returns (B, N) bool, True = given to the queries (the image loss still covers every position)."""
+    hidden = torch.ceil(torch.cos(math.pi / 2 * torch.rand(B, 1, device=device)) * N)
+    return torch.rand(B, N, device=device).argsort(1).argsort(1) >= hidden
 
 # ----------------------------------------------------------------------------- losses (Sec. 2.2, 2.3)
 
@@ -984,11 +1028,11 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
     "semantic": ("image_size", "tok_down", "sem_dim", "sem_region_weight"),
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
-                "use_spatial", "ar", "query_from_image", "query_locality", "copy_logit"),
+                "use_spatial", "ar", "maskgit_steps", "query_from_image", "query_locality", "copy_logit"),
     "policy": ("image_size", "policy_width", "policy_coords"),
 }
 _PRETRAIN = ("seed", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
-             "caption_weight", "train_spatial", "grid_pos_init")
+             "caption_weight", "train_spatial", "grid_pos_init", "maskgit_steps")
 _SFT = (*_PRETRAIN, "sft_steps", "plan_text")   # each planner stage continues from the one before it
 _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
@@ -1556,7 +1600,8 @@ def pipeline(cfg, progress=True, until=None):
     model = EVLP(cfg, tok, sem).to(cfg.device)
     reward_fn = make_reward_fn(tok, cfg)
     planner = cfg.policy != "instruction"   # the end-to-end baseline has no planner to train
-    rsft = cfg.rl and cfg.generate and not cfg.ar   # else the last stage is more SFT: equal step budgets
+    # Eq. 4's log P is the one-pass head's; AR and MaskGIT train their last stage with more SFT (equal step budgets)
+    rsft = cfg.rl and cfg.generate and not cfg.ar and not cfg.maskgit_steps
     for name, steps, on in (("pretrain", cfg.pretrain_steps, planner and (cfg.idm or cfg.fdm)),
                             ("sft", cfg.sft_steps, planner and cfg.sft),
                             ("rsft" if rsft else "sft_more", cfg.rsft_steps, planner and (cfg.sft or rsft))):
@@ -1668,20 +1713,26 @@ def _time_rounds(fns, repeat=3):
     return best
 
 
+MASKGIT_BENCH_STEPS = 8   # T of the multi-step reference in the bench (MaskGIT's own default)
+
+
 def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_k=0, tag=""):
-    """{name + tag: fn} producing K decoded subgoal images for one observation, one-pass vs AR, SAME weights. AR draws
-    the K images as one batch of K sequences; with sequential_k > 0 also sequential_k images as single-image passes."""
-    one = EVLP(replace(cfg, ar=False), tok, sem).eval()
-    ar = EVLP(replace(cfg, ar=True), tok, sem).eval()
+    """{name + tag: fn} producing K decoded subgoal images for one observation, one-pass vs AR vs MaskGIT in T steps,
+    SAME weights. AR and MaskGIT draw the K images as one batch of K rows; with sequential_k > 0 AR also draws
+    sequential_k images as single-image passes."""
+    one = EVLP(replace(cfg, ar=False, maskgit_steps=0), tok, sem).eval()
+    ar = EVLP(replace(cfg, ar=True, maskgit_steps=0), tok, sem).eval()
+    mg = EVLP(replace(cfg, ar=False, maskgit_steps=MASKGIT_BENCH_STEPS), tok, sem).eval()
     if weights is not None:
         one.load_state_dict(weights)
-    ar.load_state_dict(one.state_dict(), strict=False)   # AR adds only its input embeddings
+    ar.load_state_dict(one.state_dict(), strict=False)   # AR and MaskGIT add only their input embeddings
+    mg.load_state_dict(one.state_dict(), strict=False)
     x = torch.rand(1, 3, cfg.image_size, cfg.image_size)
     instr = _encode_texts(["stack all the blocks"], L_INSTR)
     decode = lambda ids: tok.decode(targets_to_ids(ids[0], cfg))
     sample = lambda m, k: m.plan(x, instr, k=k, greedy=False, text=False)[1]
-    runs = {f"{name}_{k}_s{tag}": (lambda m=m, k=k: decode(sample(m, k))) for name, m in (("onepass", one), ("ar", ar))
-            for k in k_list}
+    runs = {f"{name}_{k}_s{tag}": (lambda m=m, k=k: decode(sample(m, k)))
+            for name, m in (("onepass", one), ("ar", ar), ("maskgit", mg)) for k in k_list}
     for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
         runs[f"decode_{k}_s{tag}"] = lambda ids=sample(one, k): decode(ids)
     if sequential_k:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
@@ -1692,7 +1743,7 @@ def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_k=0, tag=""):
 
 @torch.no_grad()
 def sampling_times(cfg, tok, sem, k_list=(1, 8), weights=None, sequential_ar=False, repeat=5):
-    """Seconds to produce K decoded subgoal images (one-pass, AR, decoding alone), timed in interleaved rounds;
+    """Seconds to produce K decoded subgoal images (one-pass, AR, MaskGIT, decoding alone), in interleaved rounds;
     sequential_ar also times AR drawing the largest K one image after another."""
     return _time_rounds(_sampling_runs(cfg, tok, sem, k_list, weights, max(k_list) if sequential_ar else 0), repeat)
 
@@ -1738,15 +1789,17 @@ def bench(quick_mode=False, out_path=None, name="default"):
         if g != cfg.group:
             runs.update(_sampling_runs(replace(cfg, group=g), tok, sem, (1,), tag=tag(g)))
     t = _time_rounds(runs, 2 if quick_mode else 5)
-    res.update({f"{m}_{k}_s": t[f"{m}_{k}_s"] for m in ("onepass", "ar", "decode") for k in (1, 8)})
+    methods = ("onepass", "ar", "maskgit", "decode")
+    res.update({f"{m}_{k}_s": t[f"{m}_{k}_s"] for m in methods for k in (1, 8)})
     res["ar_sequential_8_s"] = t["ar_sequential_8_s"]
+    res["maskgit_steps"] = MASKGIT_BENCH_STEPS
     res["onepass_8_over_1"] = res["onepass_8_s"] / res["onepass_1_s"]
     res["ar_over_onepass_8"] = res["ar_8_s"] / res["onepass_8_s"]
     res["ar_over_onepass_8_before_decoding"] = (res["ar_8_s"] - res["decode_8_s"]) / (res["onepass_8_s"] - res["decode_8_s"])
     res["ar_sequential_over_onepass_8"] = res["ar_sequential_8_s"] / res["onepass_8_s"]
-    res["scaling_k"] = {k: {f"{m}_s": t[f"{m}_{k}_s"] for m in ("onepass", "ar", "decode")} for k in ks}
-    res["scaling_n"] = {replace(cfg, group=g).n_pos: {f"{m}_s": t[f"{m}_1_s{tag(g)}"] for m in ("onepass", "ar", "decode")}
-                        for g in groups}
+    res["maskgit_over_onepass_8"] = res["maskgit_8_s"] / res["onepass_8_s"]
+    res["scaling_k"] = {k: {f"{m}_s": t[f"{m}_{k}_s"] for m in methods} for k in ks}
+    res["scaling_n"] = {replace(cfg, group=g).n_pos: {f"{m}_s": t[f"{m}_1_s{tag(g)}"] for m in methods} for g in groups}
     # the reward and the world
     d = envs.collect(["move-all-to-area"], 4, seed=0)
     trip = [(d["x_t"][i], d["x_next"][(i + 1) % len(d["x_t"])], d["x_next"][i]) for i in range(len(d["x_t"]))]
@@ -1782,11 +1835,16 @@ def bench(quick_mode=False, out_path=None, name="default"):
 
 def print_bench(res):
     print(f"\nsubgoal sampling, N = {res['n_tokens']} image positions (seconds, 2 CPU threads)")
-    print(f"{'':10s} {'1 image':>9s} {'8 images':>9s}   paper table 6 (1.5B, GPU): one-pass 0.11 / 0.13 s, AR 5.33 / 42.64 s")
-    for m in ("onepass", "ar"):
-        print(f"{m:10s} {res[f'{m}_1_s']:9.4f} {res[f'{m}_8_s']:9.4f}")
-    print(f"one-pass 8/1 = {res['onepass_8_over_1']:.2f}x (target <= 1.3; paper 1.18x)   "
+    print(f"{'':10s} {'1 image':>9s} {'8 images':>9s}   paper table 6 (1.5B, GPU): one-pass 0.05 / 0.13 s, AR 5.31 / 42.64 s")
+    print(f"{'':10s} {'':9s} {'':9s}   diffusion (SuSIE) 4.41 / 35.36 s")
+    for m in ("onepass", "ar", "maskgit"):
+        if f"{m}_1_s" in res:   # bench files from before 2026-12-20 lack MaskGIT
+            print(f"{m:10s} {res[f'{m}_1_s']:9.4f} {res[f'{m}_8_s']:9.4f}")
+    print(f"one-pass 8/1 = {res['onepass_8_over_1']:.2f}x (target <= 1.3; paper 2.6x)   "
           f"AR/one-pass at K=8 = {res['ar_over_onepass_8']:.1f}x (target >= 20; paper 328x)")
+    if "maskgit_8_s" in res:
+        print(f"MaskGIT in {res['maskgit_steps']} steps / one-pass at K=8 = {res['maskgit_over_onepass_8']:.1f}x "
+              f"(paper, diffusion / one-pass: 272x)")
     print(f"decoding 8 images {res['decode_8_s']:.4f} s, paid by both; before decoding AR/one-pass = "
           f"{res['ar_over_onepass_8_before_decoding']:.1f}x")
     if "ar_sequential_8_s" in res:   # bench files from before 2026-12-16 lack it
@@ -1803,11 +1861,12 @@ def _plot_bench(res, path):
     ax = fig.subplots(1, 2)
     for key, a, label in (("scaling_k", ax[0], "K samples"), ("scaling_n", ax[1], "N image positions")):
         xs = sorted(res[key], key=float)
-        for m in ("onepass", "ar"):
-            a.plot([float(x) for x in xs], [res[key][x][f"{m}_s"] for x in xs], "o-", label=m)
+        for m in ("onepass", "ar", "maskgit"):
+            if f"{m}_s" in res[key][xs[0]]:
+                a.plot([float(x) for x in xs], [res[key][x][f"{m}_s"] for x in xs], "o-", label=m)
         a.set(xscale="log", yscale="log", xlabel=label, ylabel="seconds")
         a.legend()
-    fig.suptitle("subgoal sampling cost: one forward pass vs autoregressive (KV cache)")
+    fig.suptitle("subgoal sampling cost: one forward pass vs autoregressive (KV cache) vs MaskGIT steps")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
 

@@ -858,10 +858,16 @@ def bench(r, name="bench.json", title="Sampling efficiency and throughput", intr
             row("EVLP-AR (KV cache; the 8 as one batch)", f(r["ar_1_s"], 4), f(r["ar_8_s"], 4)),
             *([row("EVLP-AR, the 8 one after another (as table 6)", f(r["ar_1_s"], 4), f(r["ar_sequential_8_s"], 4))]
               if "ar_sequential_8_s" in r else []),
-            row("paper table 6 (1.5B, GPU)", "one-pass 0.11, AR 5.33", "one-pass 0.13, AR 42.64"), "",
+            *([row(f"MaskGIT-style, {r['maskgit_steps']} steps (the 8 as one batch)", f(r["maskgit_1_s"], 4),
+                   f(r["maskgit_8_s"], 4))] if "maskgit_8_s" in r else []),
+            row("paper table 6 (1.5B, GPU)", "one-pass 0.05, AR 5.31, diffusion 4.41",
+                "one-pass 0.13, AR 42.64, diffusion 35.36"), "",
             f"One-pass 8/1 = {r['onepass_8_over_1']:.2f}x (target <= 1.3). AR / one-pass at K = 8: {ratio_8}. "
             "AR / one-pass at K = 1 over N: " + ", ".join(f"N={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
             + "; over K at N = 64: " + ", ".join(f"K={x}: {v['ar_s'] / v['onepass_s']:.1f}x" for x, v in k.items())
+            + (f". MaskGIT in {r['maskgit_steps']} steps / one-pass at K = 8: {r['maskgit_over_onepass_8']:.1f}x, at K = 1 "
+               "over N: " + ", ".join(f"N={x}: {v['maskgit_s'] / v['onepass_s']:.1f}x" for x, v in n.items())
+               if "maskgit_8_s" in r else "")
             + f". Dynamic reward {r['reward_ms']:.2f} ms per triple (target <= 1). World {r['env_env_steps_per_s']:.0f} pick-place "
             f"steps/s with rendering, {r['env_collect_episodes_per_s']:.0f} demo episodes/s. Training samples/s: "
             + ", ".join(f"{a} {b:.0f}" for a, b in r["train_samples_per_s"].items()) + f". Peak RSS {r['peak_rss_mb']:.0f} MB."]

@@ -470,10 +470,53 @@ def test_one_pass_k_samples_cost_exactly_one_backbone_forward(parts):
     assert len(calls) == 1 + cfg.n_pos, "AR needs the prefix plus one forward per image position"
 
 
+def test_maskgit_decodes_in_t_query_passes_keeping_what_each_pass_decided(parts):
+    cfg, D, tok, sem = parts
+    b = evlp.batch_of(D, torch.arange(2))
+    torch.manual_seed(1)
+    mg = evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem).eval()
+    calls, passes = [], []
+    mg.blocks[0].register_forward_hook(lambda *a: calls.append(1))
+    inputs = mg._image_inputs
+    mg._image_inputs = lambda B, ids=None, frame=None, known=None: (passes.append((ids, known)), inputs(B, ids, frame, known))[1]
+    _, ids = mg.plan(b["x_t"], b["instr"], k=3, greedy=False, text=False)
+    assert ids.shape == (2, 3, cfg.n_pos, cfg.n_sub) and len(calls) == 1 + 4, "the context once, then T query passes"
+    counts = [int(known.sum(1).unique()) for _, known in passes] + [cfg.n_pos]
+    assert counts[0] == 0 and counts == sorted(counts) and len(set(counts)) == 5, "a cosine schedule of decided positions"
+    for (a, ka), (z, kz) in zip(passes, passes[1:] + [(ids.flatten(0, 1), None)]):
+        assert torch.equal(a[ka], z[ka]), "a decided position keeps its sub-ids"
+    one = evlp.EVLP(cfg, tok, sem).eval()
+    one.load_state_dict(mg.state_dict(), strict=False)   # MaskGIT adds only its input embeddings
+    t1 = evlp.EVLP(evlp.replace(cfg, maskgit_steps=1), tok, sem).eval()
+    t1.load_state_dict(mg.state_dict())
+    for text in (False, True):   # one step decides every position from the bare queries: the one-pass head's argmax
+        assert torch.equal(t1.plan(b["x_t"], b["instr"], k=2, text=text)[1], one.plan(b["x_t"], b["instr"], k=2, text=text)[1])
+    with pytest.raises(ValueError, match="choose one"):
+        evlp.EVLP(evlp.replace(cfg, maskgit_steps=4, ar=True), tok, sem)
+
+
+def test_maskgit_training_gives_the_queries_a_cosine_share_of_the_true_sub_ids(parts):
+    cfg, D, tok, sem = parts
+    torch.manual_seed(0)
+    known = evlp.maskgit_training_known(4000, 16, "cpu")
+    hidden = (~known).sum(1).float()
+    assert hidden.min() >= 1 and hidden.max() <= 16, "at least one position is left to predict"
+    expected = np.ceil(np.cos(np.pi / 2 * (np.arange(10 ** 5) + 0.5) / 10 ** 5) * 16).mean()   # E[ceil(cos(pi u / 2) N)]
+    assert abs(hidden.mean().item() - expected) < 0.2, "MaskGIT's cosine share of the positions hidden"
+    mg = evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem)
+    b = evlp.batch_of(D, torch.arange(3))
+    loss, _ = evlp.sft_loss(mg.train(), b)
+    loss.backward()
+    assert torch.isfinite(loss) and mg.sub_embed.weight.grad.abs().sum() > 0, "the given sub-ids enter the queries"
+    mg.eval()   # evaluation gives none: the teacher-forced logits are the first pass's
+    assert torch.equal(mg([b["x_t"]], evlp._task(3, "<fdm>", "cpu"), act_in=b["act_in"], image_targets=b["tgt_next"])[1],
+                       mg([b["x_t"]], evlp._task(3, "<fdm>", "cpu"), act_in=b["act_in"])[1])
+
+
 def test_sampling_times_reports_batched_and_sequential_ar(parts):
     cfg, _, tok, sem = parts
     t = evlp.sampling_times(cfg, tok, sem, (1, 2), sequential_ar=True)
-    keys = {"onepass_1_s", "onepass_2_s", "ar_1_s", "ar_2_s", "decode_1_s", "decode_2_s", "ar_sequential_2_s"}
+    keys = {f"{m}_{k}_s" for m in ("onepass", "ar", "maskgit", "decode") for k in (1, 2)} | {"ar_sequential_2_s"}
     assert set(t) == keys and all(v > 0 for v in t.values())
     calls = []   # the timings interleave: every round calls each fn once, so a drifting VM slows all of them alike
     best = evlp._time_rounds({"a": lambda: calls.append("a"), "b": lambda: calls.append("b")}, repeat=3)
@@ -487,6 +530,7 @@ def test_bench_quick_writes_every_ratio_from_one_set_of_timings(tmp_path, monkey
     assert res["scaling_k"][1]["onepass_s"] == res["onepass_1_s"] == res["scaling_n"][64]["onepass_s"]
     assert res["scaling_k"][8]["ar_s"] == res["ar_8_s"] and list(res["scaling_n"]) == [16, 64]
     assert res["ar_over_onepass_8"] == res["ar_8_s"] / res["onepass_8_s"] and "weights" not in res
+    assert res["maskgit_over_onepass_8"] == res["maskgit_8_s"] / res["onepass_8_s"] == res["scaling_k"][8]["maskgit_s"] / res["onepass_8_s"]
     assert all(v > 0 for v in res["train_samples_per_s"].values()) and res["reward_ms"] > 0
 
 
