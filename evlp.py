@@ -578,14 +578,12 @@ class EVLP(nn.Module):
         own = ids_to_targets(self.copy_tok.encode(x_t), self.cfg)                  # (B, N, n_sub) x_t's own sub-ids
         return logits + self.copy_gain[:, None] * F.one_hot(own, logits.shape[-1])
 
-    def forward(self, images, task, instr=None, act_in=None, image_targets=None, want_image=True):
-        """Teacher-forced pass. Returns (action logits (B, L, V) or None, image logits or None)."""
+    def forward(self, images, task, instr=None, act_in=None, image_targets=None, want_image=True, known=None):
+        """Teacher-forced pass. Returns (action logits (B, L, V) or None, image logits or None). known (B, N):
+        MaskGIT's positions whose true sub-ids (image_targets) the queries are given."""
         x, kinds, valid = self.context(images, task, instr, act_in)
         n_ctx = x.shape[1]
         if want_image:
-            known = None
-            if self.cfg.maskgit_steps and self.training and image_targets is not None:
-                known = maskgit_training_known(x.shape[0], self.cfg.n_pos, x.device)
             q, qk = self._image_inputs(x.shape[0], image_targets, x[:, :self.cfg.n_pos], known)
             x, kinds = torch.cat([x, q], 1), kinds + qk
             valid = torch.cat([valid, torch.ones(q.shape[:2], dtype=torch.bool, device=q.device)], 1)
@@ -676,11 +674,15 @@ class EVLP(nn.Module):
         return ids.view(-1, k, N, self.cfg.n_sub)
 
 
-def maskgit_training_known(B, N, device):
-    """MaskGIT's training mask: per row, ceil(cos(pi/2 u) N) positions hidden (u ~ U[0, 1)), the rest given.
-    Returns (B, N) bool, True = given to the queries (the image loss still covers every position)."""
-    hidden = torch.ceil(torch.cos(math.pi / 2 * torch.rand(B, 1, device=device)) * N)
-    return torch.rand(B, N, device=device).argsort(1).argsort(1) >= hidden
+def maskgit_training_known(model, b):
+    """MaskGIT's training mask (None unless --maskgit_steps, and in eval mode: the first pass's logits): per row,
+    ceil(cos(pi/2 u) N) positions hidden (u ~ U[0, 1)), the rest given. (B, N) bool, True = the queries are given
+    that position's true sub-ids."""
+    if not (model.cfg.maskgit_steps and model.training):
+        return None
+    (B, N), dev = b["tgt_next"].shape[:2], b["tgt_next"].device
+    hidden = torch.ceil(torch.cos(math.pi / 2 * torch.rand(B, 1, device=dev)) * N)
+    return torch.rand(B, N, device=dev).argsort(1).argsort(1) >= hidden
 
 # ----------------------------------------------------------------------------- losses (Sec. 2.2, 2.3)
 
@@ -690,8 +692,11 @@ def _lm_loss(logits, targets):
     return F.cross_entropy(logits.flatten(0, 1), targets.flatten(), ignore_index=VOCAB.pad)
 
 
-def _image_loss(logits, targets):
-    """-log P(x^(0:N) | ...), averaged per sub-token (a constant rescaling of the sum in Eq. 2)."""
+def _image_loss(logits, targets, known=None):
+    """-log P(x^(0:N) | ...), averaged per sub-token (a constant rescaling of the sum in Eq. 2); under MaskGIT
+    over the hidden positions only (F.cross_entropy ignores -100)."""
+    if known is not None:
+        targets = targets.masked_fill(known[..., None], -100)
     return F.cross_entropy(logits.flatten(0, 2), targets.flatten())
 
 
@@ -708,9 +713,10 @@ def idm_loss(model, b):
 
 def fdm_loss(model, b):
     """Eq. 2, forward dynamics: the image tokens of x_{t+1} given x_t and the action."""
+    known = maskgit_training_known(model, b)
     _, img = model([b["x_t"]], _task(len(b["x_t"]), "<fdm>", b["x_t"].device), act_in=b["act_in"],
-                   image_targets=b["tgt_next"])
-    return _image_loss(img, b["tgt_next"])
+                   image_targets=b["tgt_next"], known=known)
+    return _image_loss(img, b["tgt_next"], known)
 
 
 def caption_loss(model, b):
@@ -725,11 +731,12 @@ def caption_loss(model, b):
 
 def sft_loss(model, b):
     """Eq. 3: action words and subgoal image tokens given the instruction g and x_t (flags drop either)."""
-    cfg = model.cfg
+    cfg, known = model.cfg, maskgit_training_known(model, b)
     act, img = model([b["x_t"]], _task(len(b["x_t"]), "<plan>", b["x_t"].device), b["instr"],
-                     b["act_in"] if cfg.plan_text else None, image_targets=b["tgt_next"], want_image=cfg.generate)
+                     b["act_in"] if cfg.plan_text else None, image_targets=b["tgt_next"], want_image=cfg.generate,
+                     known=known)
     loss = _lm_loss(act, b["act"]) if cfg.plan_text else 0.0
-    return loss + (_image_loss(img, b["tgt_next"]) if cfg.generate else 0.0), img
+    return loss + (_image_loss(img, b["tgt_next"], known) if cfg.generate else 0.0), img
 
 
 def group_advantages(rewards, eps=1e-6):

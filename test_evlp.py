@@ -497,18 +497,25 @@ def test_maskgit_decodes_in_t_query_passes_keeping_what_each_pass_decided(parts)
 
 def test_maskgit_training_gives_the_queries_a_cosine_share_of_the_true_sub_ids(parts):
     cfg, D, tok, sem = parts
+    mg = evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem).train()
     torch.manual_seed(0)
-    known = evlp.maskgit_training_known(4000, 16, "cpu")
+    known = evlp.maskgit_training_known(mg, {"tgt_next": torch.zeros(4000, 16, 2, dtype=torch.long)})
     hidden = (~known).sum(1).float()
-    assert hidden.min() >= 1 and hidden.max() <= 16, "at least one position is left to predict"
     expected = np.ceil(np.cos(np.pi / 2 * (np.arange(10 ** 5) + 0.5) / 10 ** 5) * 16).mean()   # E[ceil(cos(pi u / 2) N)]
-    assert abs(hidden.mean().item() - expected) < 0.2, "MaskGIT's cosine share of the positions hidden"
-    mg = evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem)
+    assert hidden.min() >= 1 and abs(hidden.mean().item() - expected) < 0.2, "MaskGIT's cosine share hidden"
     b = evlp.batch_of(D, torch.arange(3))
-    loss, _ = evlp.sft_loss(mg.train(), b)
+    torch.manual_seed(5)
+    loss, img = evlp.sft_loss(mg, b)
     loss.backward()
-    assert torch.isfinite(loss) and mg.sub_embed.weight.grad.abs().sum() > 0, "the given sub-ids enter the queries"
+    torch.manual_seed(5)
+    known = evlp.maskgit_training_known(mg, b)                                     # the same draw sft_loss made
+    act, _ = mg([b["x_t"]], evlp._task(3, "<plan>", "cpu"), b["instr"], b["act_in"], want_image=False)
+    nll = -torch.log_softmax(img, -1).gather(-1, b["tgt_next"][..., None]).squeeze(-1)   # (B, N, S)
+    naive = evlp._lm_loss(act, b["act"]) + nll[~known].mean()
+    assert known.any() and torch.allclose(loss, naive, atol=1e-5), "the image loss counts the hidden positions only"
+    assert mg.sub_embed.weight.grad.abs().sum() > 0, "the given sub-ids enter the queries"
     mg.eval()   # evaluation gives none: the teacher-forced logits are the first pass's
+    assert evlp.maskgit_training_known(mg, b) is None
     assert torch.equal(mg([b["x_t"]], evlp._task(3, "<fdm>", "cpu"), act_in=b["act_in"], image_targets=b["tgt_next"])[1],
                        mg([b["x_t"]], evlp._task(3, "<fdm>", "cpu"), act_in=b["act_in"])[1])
 
