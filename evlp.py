@@ -1740,7 +1740,7 @@ def _sampling_runs(cfg, tok, sem, k_list, weights=None, sequential_k=0, tag=""):
     sample = lambda m, k: m.plan(x, instr, k=k, greedy=False, text=False)[1]
     runs = {f"{name}_{k}_s{tag}": (lambda m=m, k=k: decode(sample(m, k)))
             for name, m in (("onepass", one), ("ar", ar), ("maskgit", mg)) for k in k_list}
-    for k in k_list:   # both pay the same decoding: the planner's own share of each time is the rest
+    for k in k_list:   # all pay the same decoding: the planner's own share of each time is the rest
         runs[f"decode_{k}_s{tag}"] = lambda ids=sample(one, k): decode(ids)
     if sequential_k:   # AR drawing the K images one after another, as the paper's table 6 (42.64 s = 8 x 5.33 s)
         seq = lambda: decode(torch.cat([sample(ar, 1) for _ in range(sequential_k)], 1))
