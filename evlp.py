@@ -1843,16 +1843,17 @@ def bench(quick_mode=False, out_path=None, name="default"):
 def print_bench(res):
     print(f"\nsubgoal sampling, N = {res['n_tokens']} image positions (seconds, 2 CPU threads)")
     print(f"{'':10s} {'1 image':>9s} {'8 images':>9s}   paper table 6 (1.5B, GPU): one-pass 0.05 / 0.13 s, AR 5.31 / 42.64 s")
-    print(f"{'':10s} {'':9s} {'':9s}   diffusion (SuSIE) 4.41 / 35.36 s")
-    for m in ("onepass", "ar", "maskgit"):
-        if f"{m}_1_s" in res:   # bench files from before 2026-12-20 lack MaskGIT
-            print(f"{m:10s} {res[f'{m}_1_s']:9.4f} {res[f'{m}_8_s']:9.4f}")
+    methods = [m for m in ("onepass", "ar", "maskgit") if f"{m}_1_s" in res]   # files before 2026-12-20 lack MaskGIT
+    if "maskgit" in methods:
+        print(f"{'':10s} {'':9s} {'':9s}   diffusion (SuSIE) 4.41 / 35.36 s")
+    for m in methods:
+        print(f"{m:10s} {res[f'{m}_1_s']:9.4f} {res[f'{m}_8_s']:9.4f}")
     print(f"one-pass 8/1 = {res['onepass_8_over_1']:.2f}x (target <= 1.3; paper 2.6x)   "
           f"AR/one-pass at K=8 = {res['ar_over_onepass_8']:.1f}x (target >= 20; paper 328x)")
     if "maskgit_8_s" in res:
         print(f"MaskGIT in {res['maskgit_steps']} steps / one-pass at K=8 = {res['maskgit_over_onepass_8']:.1f}x "
               f"(paper, diffusion / one-pass: 272x)")
-    print(f"decoding 8 images {res['decode_8_s']:.4f} s, paid by both; before decoding AR/one-pass = "
+    print(f"decoding 8 images {res['decode_8_s']:.4f} s, paid by each; before decoding AR/one-pass = "
           f"{res['ar_over_onepass_8_before_decoding']:.1f}x")
     if "ar_sequential_8_s" in res:   # bench files from before 2026-12-16 lack it
         print(f"AR drawing the 8 images one after another (the paper's protocol): {res['ar_sequential_8_s']:.4f} s, "

@@ -195,7 +195,15 @@ PIPELINE_AMD24 = ("The default config of session 24 (peak LR 2e-3, the default u
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
-BENCH = "bench_default_amd24.json"   # the bench the targets and README read: the AMD default run's weights
+BENCH = "bench_ablations_lr1e3_s0_A_full.json"   # the bench the targets and README read: today's default run's weights
+BENCH_S0 = ("Today's default config at seed 0 on the AMD EPYC (AVX2), session 39: `runs/ablations_lr1e3_s0_A_full`, the "
+            "ablation table's A_full, whose every measurement equals the main job's above. Every sampling time in the "
+            "file comes from one set of interleaved rounds (after a warm-up round, each of 5 rounds calls every variant "
+            "once and the best of each is kept), so no ratio compares two different minutes of the VM. AR and MaskGIT "
+            "run on the one-pass weights with their input embedding (the sub-ids read back in) untrained: a cost "
+            "reference, the cost does not depend on the weights; the N sweep's other group sizes likewise. A trained "
+            "MaskGIT planner is in RESULTS.md.")
+BENCH_AMD24 = "bench_default_amd24.json"   # the README's bench in sessions 27-38
 BENCH_AMD = ("Session 24's default run (`python evlp.py --name default_amd24`) on the AMD EPYC (AVX2). Since session 27 "
              "every sampling time in the file (this table, the K sweep, the N sweep) comes from one set of interleaved "
              "rounds: after a warm-up round, each of 5 rounds calls every variant once and the best of each is kept, so "
@@ -222,6 +230,22 @@ PIPELINE_ET01 = ("Today's default (peak LR 1e-3) with the LFQ entropy temperatur
                  "at seed 0 on the same demos and semantic encoder) only the tokenizer, and through it the spatial "
                  "encoder's start and the planner's image targets, differ. Its stage seconds are not a measurement: the "
                  "tokenizer stage was paused ~5 minutes while CI ran. ")
+PIPELINE_MASKGIT = ("Not in the paper's tables 1-5: the planner with `--maskgit_steps 8`, MaskGIT-style decoding (Chang et "
+                    "al. 2022) in 8 passes of the query block instead of the one-pass head, table 6's multi-step (diffusion) "
+                    "reference trained for real. Training gives the queries the true sub-ids of a cosine-distributed share of "
+                    "the positions (`maskgit_training_known`) and the image loss counts the rest; there is no RSFT (Eq. 4's "
+                    "log P is the one-pass head's), so the last stage is 400 more SFT steps, as for SFT only. Seed 0, AMD "
+                    "EPYC, session 39, nothing else running; its demos, tokenizer, semantic encoder and policy copied from "
+                    "`runs/ablations_lr1e3_s0_A_full` (the main job's: the stages the command alone trains), the planner "
+                    "stages trained by the command. Teacher-forced FDM numbers are the first pass's (no sub-ids given); plan "
+                    "and subgoal numbers use the 8-pass greedy decoding. Against SFT only, the same seed, stages and budget "
+                    "with the one-pass head (table 1's evlp_sft/seed0): SR 0.062 vs 0.129 (EVLP RSFT 0.125, EVLP-AR 0.029), "
+                    "lower in every family; closed-loop subgoal PSNR 21.74 vs 22.53 dB, SSIM 0.867 vs 0.887, dynamic reward "
+                    "-1.360 vs -0.890; held-out after the last stage plan exact 0.301 vs 0.320, subgoal PSNR 21.63 vs 22.23, "
+                    "reward -0.716 vs -0.689, first-pass sub-token accuracy 0.858 vs 0.832 (on the tokens that change 0.385 vs "
+                    "0.428). Its closed-loop words are a little better (LA valid 0.331 vs 0.300, exact 0.211 vs 0.178; "
+                    "EVLP-AR's 0.324 / 0.215), its images worse, and SR halves: the multimodal policy follows the image. One "
+                    "seed; 0.067 is about five binomial standard errors. ")
 PIPELINE_REGSEM = ("Today's default with the region-level SigLIP loss for the semantic stand-in (`--sem_region_weight 1`, not "
                    "in the paper, session 32): besides the caption loss, every semantic step pairs the feature at each visible "
                    "object's drawn centre with the object's name (\"pink letter B\", \"small red block\"; `region_siglip_loss`), "
@@ -979,7 +1003,7 @@ def report():
                      "ablations_lr1e3.json"),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
-             section(lambda r: bench(r, BENCH, intro=BENCH_AMD), BENCH)]
+             section(lambda r: bench(r, BENCH, intro=BENCH_S0), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
                        "pipeline_default_intel.json"),
                section(lambda r: table1(r, "table1_b12.json", "Table 1 analog at the planner's peak LR 2e-3", TABLE1_B12),
@@ -1004,6 +1028,10 @@ def report():
                                           PIPELINE_REGSEM), "pipeline_regsem_s0.json"),
                paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
                section(oracle_actor, "oracle_actor_regsem.json"),
+               section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
+                                          "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
+               section(lambda r: bench(r, BENCH_AMD24, "Sampling cost with session 24's default weights (the README's bench in "
+                                       "sessions 27-38)", BENCH_AMD), BENCH_AMD24),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
                                        BENCH_INTEL), "bench.json"),
                section(lambda r: pipeline(r, "pipeline_default_b24.json", "The batch-24 default", PIPELINE_B24), "pipeline_default_b24.json"),
