@@ -244,8 +244,12 @@ PIPELINE_MASKGIT = ("Not in the paper's tables 1-5: the planner with `--maskgit_
                     "-1.360 vs -0.890; held-out after the last stage plan exact 0.301 vs 0.320, subgoal PSNR 21.63 vs 22.23, "
                     "reward -0.716 vs -0.689, first-pass sub-token accuracy 0.858 vs 0.832 (on the tokens that change 0.385 vs "
                     "0.428). Its closed-loop words are a little better (LA valid 0.331 vs 0.300, exact 0.211 vs 0.178; "
-                    "EVLP-AR's 0.324 / 0.215), its images worse, and SR halves: the multimodal policy follows the image. One "
-                    "seed; 0.067 is about five binomial standard errors. ")
+                    "EVLP-AR's 0.324 / 0.215), its images worse, and SR halves: the multimodal policy follows the image. Algorithm "
+                    "1's parts of the held-out subgoals (`python experiments/subgoal_regions.py --runs fig6_s0_sft,maskgit8_s0 "
+                    "--out results/subgoal_regions_maskgit.json`, below): against x_t's own reconstruction MaskGIT imagines "
+                    "more changes (5.19 regions vs 4.72; the real step has 1.93) and matches every real change slightly more "
+                    "often (0.590 vs 0.492): it finds the move as well, and alters more of the scene around it. One seed; "
+                    "0.067 is about five binomial standard errors. ")
 PIPELINE_REGSEM = ("Today's default with the region-level SigLIP loss for the semantic stand-in (`--sem_region_weight 1`, not "
                    "in the paper, session 32): besides the caption loss, every semantic step pairs the feature at each visible "
                    "object's drawn centre with the object's name (\"pink letter B\", \"small red block\"; `region_siglip_loss`), "
@@ -1053,7 +1057,7 @@ def report():
                                                  PRETRAIN_LOCALITY), "pretrain_locality.json"),
                section(lambda r: pretrain_signal(r, "pretrain_copyhead.json", "Does a copy prior in the head let the FDM beat "
                                                  "copying x_t?", PRETRAIN_COPYHEAD), "pretrain_copyhead.json"), section(dagger, "dagger.json"), *sections(swap, ("swap_policy.json", "swap_policy_batch12.json")),
-               *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json")),
+               *sections(subgoal_regions, ("subgoal_regions.json", "subgoal_regions_b12.json", "subgoal_regions_maskgit.json")),
                section(ar_exposure, "ar_exposure.json"),
                section(word_policy, "word_policy.json"),
                section(lambda r: table1(r, "language_policy.json", "Longer policies: table 1's systems at 3x the policy steps",
