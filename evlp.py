@@ -1865,6 +1865,7 @@ def print_bench(res):
 
 def _plot_bench(res, path):
     from matplotlib.figure import Figure   # no pyplot: leaves a notebook's backend alone
+    from matplotlib.ticker import NullLocator
     fig = Figure(figsize=(9, 3.5))
     ax = fig.subplots(1, 2)
     for key, a, label in (("scaling_k", ax[0], "K samples"), ("scaling_n", ax[1], "N image positions")):
@@ -1873,6 +1874,8 @@ def _plot_bench(res, path):
             if f"{m}_s" in res[key][xs[0]]:
                 a.plot([float(x) for x in xs], [res[key][x][f"{m}_s"] for x in xs], "o-", label=m)
         a.set(xscale="log", yscale="log", xlabel=label, ylabel="seconds")
+        a.xaxis.set_minor_locator(NullLocator())   # the log axis' minor labels overlap at these few points
+        a.set_xticks([float(x) for x in xs], [str(x) for x in xs])
         a.legend()
     fig.suptitle("subgoal sampling cost: one forward pass vs autoregressive (KV cache) vs MaskGIT steps")
     fig.tight_layout()
