@@ -631,13 +631,16 @@ class EVLP(nn.Module):
         ids, _ = onepass_sample(self.image_logits(h[:, -self.cfg.n_pos:], images), k, greedy)
         return act, ids
 
-    def _ar_sample(self, x0, k0, v0, cache, B, k, greedy):
-        """EVLP-AR (Janus-style): N sequential steps, each one position's sub-ids, reusing a KV cache."""
+    def _shared_prefix(self, x0, k0, v0, cache, k):
+        """The context's KV cache (running x0 into it first if it has not run yet), repeated for K samples: B -> B*K."""
         if x0.shape[1]:
             self.run(x0, k0, v0, cache)
-        for layer in cache["layers"]:           # K samples share the prefix: repeat the cache K times
-            layer["k"], layer["v"] = layer["k"].repeat_interleave(k, 0), layer["v"].repeat_interleave(k, 0)
-        cache["valid"] = cache["valid"].repeat_interleave(k, 0)
+        rep = lambda t: t.repeat_interleave(k, 0)
+        return {"valid": rep(cache["valid"]), "layers": [{n: rep(t) for n, t in l.items()} for l in cache["layers"]]}
+
+    def _ar_sample(self, x0, k0, v0, cache, B, k, greedy):
+        """EVLP-AR (Janus-style): N sequential steps, each one position's sub-ids, reusing a KV cache."""
+        cache = self._shared_prefix(x0, k0, v0, cache, k)
         tok = (self.img_bos + self.grid_pos[0]).expand(B * k, 1, -1)
         ones = torch.ones(B * k, 1, dtype=torch.bool, device=tok.device)
         out = []
@@ -654,11 +657,8 @@ class EVLP(nn.Module):
         the cached context. Each pass samples every undecided position, keeps the most confident ones up to a
         cosine schedule's count and feeds their sub-ids back in; after T passes every position is decided."""
         N, T = self.cfg.n_pos, self.cfg.maskgit_steps
-        if x0.shape[1]:
-            self.run(x0, k0, v0, cache)
-        rep = lambda t: t.repeat_interleave(k, 0)   # K samples share the context: B -> B * K rows
-        prefix = {"valid": rep(cache["valid"]), "layers": [{n: rep(t) for n, t in l.items()} for l in cache["layers"]]}
-        images, frame = rep(images), rep(frame)
+        prefix = self._shared_prefix(x0, k0, v0, cache, k)
+        images, frame = images.repeat_interleave(k, 0), frame.repeat_interleave(k, 0)   # (B*K, ...)
         ids = torch.zeros(len(frame), N, self.cfg.n_sub, dtype=torch.long, device=frame.device)   # (B*K, N, S)
         known = torch.zeros(len(frame), N, dtype=torch.bool, device=frame.device)
         for t in range(1, T + 1):

@@ -80,6 +80,11 @@ def words_exact(model, b, chunk=256):
     return np.array(hits)
 
 
+def scored_rows(D, V):
+    """{split: batch} of the rows every planner is scored on: all held-out transitions and as many training ones."""
+    return {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}
+
+
 def load(run, stage):
     """A finished run's config, tokenizer and the planner weights of one of its stages, with its data split."""
     cfg = run_config(run)
@@ -102,7 +107,7 @@ def planner_scores(run, stage, k):
     z = dict(np.load(path)) if os.path.exists(path) else {}
     if any(f"{s}-{key}" not in z for s in SPLITS for key in keys):   # a cache from older code is scored again
         cfg, tok, model, D, V = load(run, stage)
-        for s, b in {"heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}.items():
+        for s, b in scored_rows(D, V).items():
             z.update({f"{s}-{key}": x for key, x in {**scores(model, tok, cfg, b, k), **teacher_stats(model, b)}.items()})
         np.savez(path, **z)
     return {s: {key: z[f"{s}-{key}"] for key in keys} for s in SPLITS}
@@ -113,8 +118,7 @@ def planner_words(run, stage):
     path = os.path.join("runs", run, f"rl_objective_{stage}_words.npz")
     if not os.path.exists(path):
         cfg, tok, model, D, V = load(run, stage)
-        np.savez(path, **{s: words_exact(model, b) for s, b in {
-            "heldout": evlp.heldout_batch(V, len(V["x_t"])), "train": evlp.heldout_batch(D, len(V["x_t"]))}.items()})
+        np.savez(path, **{s: words_exact(model, b) for s, b in scored_rows(D, V).items()})
     z = np.load(path)
     return {s: z[s] for s in SPLITS}
 
