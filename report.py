@@ -249,7 +249,7 @@ PIPELINE_MASKGIT = ("Not in the paper's tables 1-5: the planner with `--maskgit_
                     "--out results/subgoal_regions_maskgit.json`, below): against x_t's own reconstruction MaskGIT imagines "
                     "more changes (5.19 regions vs 4.72; the real step has 1.93) and matches every real change slightly more "
                     "often (0.590 vs 0.492): it finds the move as well, and alters more of the scene around it. 0.067 is about "
-                    "five binomial standard errors; seed 1 (next section) repeats the direction with a smaller gap. ")
+                    "five binomial standard errors; seeds 1 and 2 (next sections) repeat the direction with smaller gaps. ")
 PIPELINE_MASKGIT_S1 = ("The section above at seed 1 (`python evlp.py --name maskgit8_s1 --seed 1 --maskgit_steps 8`, its demos, "
                        "tokenizer, semantic encoder and policy copied from `runs/ablations_lr1e3_s1_A_full`, seed 1's default "
                        "run), session 39, nothing else running. Against table 1's evlp_sft/seed1 (one-pass, the same stages and "
@@ -257,6 +257,15 @@ PIPELINE_MASKGIT_S1 = ("The section above at seed 1 (`python evlp.py --name mask
                        "matching 0.100 vs 0.127, shape 0.033 vs 0.040), higher in orders (0.113 vs 0.093), spell 0 in both; "
                        "closed-loop subgoal PSNR 22.31 vs 22.91 dB, reward -1.150 vs -0.822; words about equal (LA exact 0.204 "
                        "vs 0.199). Over the two seeds: SR 0.084 +- 0.022 vs 0.134 +- 0.005 (paired -0.050 +- 0.017). ")
+PIPELINE_MASKGIT_S2 = ("The section above at seed 2 (`python evlp.py --name maskgit8_s2 --seed 2 --maskgit_steps 8`, its demos, "
+                       "tokenizer, semantic encoder and policy copied from `runs/ablations_lr1e3_s2_A_full`), session 40. Its "
+                       "stage seconds are not a measurement: for ~15 minutes of the pretraining another evaluation shared the two "
+                       "cores (the stage took 1,007 s; seeds 0-1 took 338-379 s alone). Against table 1's evlp_sft/seed2: SR "
+                       "0.122 vs 0.162, lower in every family (stacking 0.315 vs 0.450, sort 0.130 vs 0.180, matching 0.113 vs "
+                       "0.127, shape 0.047 vs 0.060, orders 0.127 vs 0.147, spell 0.000 vs 0.007); closed-loop subgoal PSNR "
+                       "22.45 vs 22.92 dB, reward -0.934 vs -0.748; words equal (LA exact 0.230 vs 0.226, valid 0.351 vs 0.357). "
+                       "Over the three seeds: **SR 0.097 +- 0.025 vs 0.143 +- 0.014, paired -0.047 +- 0.015**, the one-pass head "
+                       "ahead at every seed. ")
 PIPELINE_REGSEM = ("Today's default with the region-level SigLIP loss for the semantic stand-in (`--sem_region_weight 1`, not "
                    "in the paper, session 32): besides the caption loss, every semantic step pairs the feature at each visible "
                    "object's drawn centre with the object's name (\"pink letter B\", \"small red block\"; `region_siglip_loss`), "
@@ -1043,6 +1052,8 @@ def report():
                                           "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s1.json", "MaskGIT-style decoding at seed 1",
                                           PIPELINE_MASKGIT_S1), "pipeline_maskgit8_s1.json"),
+               section(lambda r: pipeline(r, "pipeline_maskgit8_s2.json", "MaskGIT-style decoding at seed 2",
+                                          PIPELINE_MASKGIT_S2), "pipeline_maskgit8_s2.json"),
                section(lambda r: bench(r, BENCH_AMD24, "Sampling cost with session 24's default weights (the README's bench in "
                                        "sessions 27-38)", BENCH_AMD), BENCH_AMD24),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
