@@ -594,8 +594,9 @@ class EVLP(nn.Module):
 
     # --- inference
     @torch.no_grad()
-    def plan(self, images, instr, k=1, greedy=True, text=True, image=True):
+    def plan(self, images, instr, k=1, greedy=True, text=True, image=True, resample=None):
         """Closed-loop planning: greedy action words, then K subgoal images (one pass, or AR steps).
+        resample (B,) bool: rows that sample their words (a visual planner: its image) instead of the argmax.
         Returns action ids (B, L) or None, image sub-ids (B, K, N, n_sub) or None."""
         B, dev = images.shape[0], images.device
         task = torch.full((B, 1), VOCAB.stoi["<plan>"], device=dev)
@@ -607,8 +608,10 @@ class EVLP(nn.Module):
             x, kinds, valid = torch.cat([x, self.word(tok)], 1), kinds + [-1], torch.cat([valid, valid[:, :1]], 1)
             out, done = [], torch.zeros(B, dtype=torch.bool, device=dev)
             for i in range(L_ACT):
-                h = self.run(x, kinds, valid, cache)
-                nxt = self.lm_head(h[:, -1]).argmax(-1)
+                logits = self.lm_head(self.run(x, kinds, valid, cache)[:, -1])
+                nxt = logits.argmax(-1)
+                if resample is not None:
+                    nxt = torch.where(resample, torch.distributions.Categorical(logits=logits).sample(), nxt)
                 nxt = torch.where(done, torch.full_like(nxt, VOCAB.pad), nxt)
                 out.append(nxt)
                 done |= nxt == VOCAB.eos
@@ -628,7 +631,10 @@ class EVLP(nn.Module):
         q, qk = self._image_inputs(B, frame=frame)
         ones = torch.ones(q.shape[:2], dtype=torch.bool, device=dev)
         h = self.run(torch.cat([x0, q], 1), k0 + qk, torch.cat([v0, ones], 1), cache)
-        ids, _ = onepass_sample(self.image_logits(h[:, -self.cfg.n_pos:], images), k, greedy)
+        logits = self.image_logits(h[:, -self.cfg.n_pos:], images)
+        ids, _ = onepass_sample(logits, k, greedy)
+        if resample is not None and not text:   # with words, the image follows the (sampled) words
+            ids = torch.where(resample[:, None, None, None], onepass_sample(logits, k)[0], ids)
         return act, ids
 
     def _shared_prefix(self, x0, k0, v0, cache, k):
@@ -1433,23 +1439,34 @@ def policy_metrics(pol, V, cfg):
 
 class System:
     """A planner (or none) plus an actor; `act` is all the evaluation loop sees of it.
-    actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor)."""
+    actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor).
+    retry (not in the paper): where the last step moved nothing, the planner samples its plan instead of repeating
+    the argmax, which sees the same frame and would give the same plan again."""
 
-    def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True):
+    def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False):
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
-        self.text, self.image = text, image
+        self.text, self.image, self.retry, self.calls = text, image, retry, 0
 
     @torch.no_grad()
-    def act(self, frames, instructions):
-        """frames (B, S, S, 3) uint8, instructions list[str] -> texts or None, subgoals (B,S,S,3) or None,
-        pick/place (B, 2) arrays or None (the oracle actor grounds the texts itself)."""
+    def act(self, frames, instructions, still=None):
+        """frames (B, S, S, 3) uint8, instructions list[str], still (B,) bool (the last step moved nothing) ->
+        texts or None, subgoals (B,S,S,3) or None, pick/place (B, 2) arrays or None (the oracle actor grounds
+        the texts itself)."""
+        if not (self.retry and still is not None and still.any()):
+            return self._act(frames, instructions)
+        self.calls += 1
+        with torch.random.fork_rng(devices=[]):   # retry's samples: the same for a rerun, the caller's RNG untouched
+            torch.manual_seed(self.cfg.seed * 100003 + self.calls)
+            return self._act(frames, instructions, torch.as_tensor(still, device=self.cfg.device))
+
+    def _act(self, frames, instructions, resample=None):
         dev = self.cfg.device
         x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(dev) / 255
         instr = _encode_texts(instructions, L_INSTR).to(dev)
         texts = subgoals = act = None
         goal_img, words = x, instr
         if self.planner is not None:
-            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image)
+            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image, resample=resample)
             if act is not None:
                 texts = [VOCAB.decode(a) for a in act.tolist()]
                 words = act
@@ -1464,6 +1481,9 @@ class System:
         return texts, subgoals, pick.cpu().numpy(), place.cpu().numpy()
 
 
+FAILED_STEPS = ("noop_failed", "undo_failed", "progress_failed")   # shares of the failed episodes' steps
+
+
 def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=None):
     """Closed loop on held-out test seeds (odd, from 10001): act, step, until success or max_steps.
     Runs all episodes of a task as one batch. Ungroundable text counts as a failed step and goes on.
@@ -1476,8 +1496,11 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
         obs = [e.reset(seed=seed + 2 * i)[0]["image"] for i, e in enumerate(es)]
         live = list(range(episodes))
         stats = {k: [] for k in ("valid", "exact", "psnr", "ssim", "reward", "grounding_errors")}
+        still = np.zeros(episodes, bool)   # the episode's last step moved nothing: what its system observes
+        outcome = np.zeros((episodes, 3))   # per episode: steps that moved nothing, lowered progress, raised it
         while live:
-            texts, subgoals, picks, places = system.act(np.stack([obs[i] for i in live]), [es[i].instruction for i in live])
+            texts, subgoals, picks, places = system.act(np.stack([obs[i] for i in live]), [es[i].instruction for i in live],
+                                                        still[live])
             for n, i in enumerate(live):
                 e = es[i]
                 expert = e.oracle_step() if texts is not None or record is not None else None
@@ -1503,20 +1526,26 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
                     e.steps += 1
                     term, trunc = e.is_success(), e.steps >= e.max_steps
                 else:
-                    o, _, term, trunc, _ = e.step(a)
+                    o, gain, term, trunc, _ = e.step(a)   # gain: the change of envs' progress
                     obs[i] = o["image"]
+                still[i] = np.array_equal(prev, obs[i])
+                outcome[i] += [still[i], a is not None and gain < 0, a is not None and gain > 0]
                 if subgoals is not None:
                     stats["psnr"].append(float(psnr(subgoals[n], obs[i])[0]))
                     stats["ssim"].append(float(ssim(subgoals[n], obs[i])[0]))
                     stats["reward"].append(dynamic_reward(prev, subgoals[n], obs[i]))
                 e._done = term or trunc
             live = [i for i in live if not es[i]._done]
-        per_task[task] = {"sr": float(np.mean([e.is_success() for e in es])),
+        failed = np.array([not e.is_success() for e in es])
+        # where the failed episodes' steps went: moved nothing (a repeated plan is stuck), undid or made progress
+        shares = outcome[failed].sum(0) / sum(es[i].steps for i in np.flatnonzero(failed)) if failed.any() else [None] * 3
+        per_task[task] = {"sr": float(np.mean(~failed)),
                           **{k: float(np.mean(v)) if v else None for k, v in stats.items() if k != "grounding_errors"},
-                          "grounding_errors": len(stats["grounding_errors"])}
+                          "grounding_errors": len(stats["grounding_errors"]),
+                          **{k: None if v is None else float(v) for k, v in zip(FAILED_STEPS, shares)}}
     fam = {f: float(np.mean([v["sr"] for t, v in per_task.items() if envs.TASKS[t].family == f]))
            for f in envs.FAMILIES if any(envs.TASKS[t].family == f for t in per_task)}
-    keys = ("valid", "exact", "psnr", "ssim", "reward")
+    keys = ("valid", "exact", "psnr", "ssim", "reward", *FAILED_STEPS)
     mean = {k: float(np.mean([v[k] for v in per_task.values() if v[k] is not None]))
             for k in keys if any(v[k] is not None for v in per_task.values())}
     return {"sr_mean": float(np.mean(list(fam.values()))), "sr_family": fam, "per_task": per_task, **mean}

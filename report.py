@@ -863,6 +863,48 @@ def paired_seeds(title, pairs, field, intro):
     return out
 
 
+RETRY_READING = ("With the learned multimodal policy, what fails is not being stuck: of the failed episodes' steps 16-23% "
+                 "move nothing, 6-7% undo progress, 19-21% make some, and the other half move an object without changing "
+                 "the task's progress. The retry rule cuts the steps that move nothing by a quarter to a third and SR moves "
+                 "by +0.003 +- 0.003. Executed by the oracle actor the words are stuck far more often (73-77% of the failed "
+                 "episodes' steps move nothing: a plan that names an object that is not on the table, or no object, is "
+                 "planned again from the same frame), and there the retry gains **+0.032 +- 0.013** (0.112 / 0.120 / 0.151 "
+                 "-> 0.135 / 0.142 / 0.202), in the block families; the letter families stay at 0.00-0.01. So the greedy "
+                 "planner's words lose episodes by repeating an unexecutable plan, and the learned policy, which follows the "
+                 "subgoal image, does not suffer from it. The pipeline and the tables keep the greedy rule (the paper "
+                 "states none; `System(retry=True)` is the option).")
+
+
+def retry(r, name="retry.json"):
+    """Stuck episodes and the retry rule (experiments/retry.py): greedy vs retry per run and actor."""
+    out = [f"### Stuck on a step that moves nothing, and a retry rule: `{r['command']}` (`results/{name}`)",
+           f"Measured on {machine(r)}. Not in the paper. Each finished run's system on the pipeline's test episodes "
+           "(50 per task), as the pipeline evaluates it (greedy: the argmax plan from the frame alone, so a step that moved "
+           "nothing is planned again) and with `System(retry=True)`: a row whose last step moved nothing samples its words "
+           "from the planner (temperature 1; the subgoal image follows them). The failed episodes' steps: the share that "
+           "moved nothing (`noop`), lowered the task's progress (`undo`), raised it (`progress`); the rest moved something "
+           "and left progress where it was (`-`: measured before evaluate counted it). The greedy rows reproduce the "
+           "pipeline's own SR (`pipeline SR`).", "",
+           header("run", "actor", "rule", *FAMILIES, "SR", "LA exact", "noop", "undo", "progress", "pipeline SR")]
+    gains = {}
+    for run, v in r["runs"].items():
+        for actor in ("policy", "oracle"):
+            for rule in ("greedy", "retry"):
+                e = v.get(f"{actor}_{rule}")
+                if e:
+                    out.append(row(run, actor, rule, *(f(e["sr_family"][x], 2) for x in FAMILIES), f(e["sr_mean"]),
+                                   f(e.get("exact")), *(f(e.get(k)) for k in ("noop_failed", "undo_failed", "progress_failed")),
+                                   f(v.get("pipeline_sr")) if rule == "greedy"
+                                   and actor == "policy" else ""))
+            if f"{actor}_retry" in v and f"{actor}_greedy" in v:
+                gains.setdefault(actor, []).append(v[f"{actor}_retry"]["sr_mean"] - v[f"{actor}_greedy"]["sr_mean"])
+    if gains:
+        out += ["", "Retry minus greedy, paired per run: " + "; ".join(
+            f"{a} {statistics.mean(g):+.3f}" + (f" +- {statistics.pstdev(g):.3f}" if len(g) > 1 else "")
+            + " (" + " / ".join(f"{x:+.3f}" for x in g) + ")" for a, g in gains.items()) + ". " + RETRY_READING]
+    return out
+
+
 def oracle_actor(r, name="oracle_actor_regsem.json", pairs=REG_PAIRS, intro=""):
     """Planner + oracle actor on plain pipeline runs (experiments/oracle_actor.py), paired seed for seed."""
     runs = r["runs"]
@@ -1048,6 +1090,7 @@ def report():
                                           PIPELINE_REGSEM), "pipeline_regsem_s0.json"),
                paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
                section(oracle_actor, "oracle_actor_regsem.json"),
+               section(retry, "retry.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
                                           "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s1.json", "MaskGIT-style decoding at seed 1",

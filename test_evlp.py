@@ -943,7 +943,7 @@ def test_loss_trace_is_deterministic_for_a_seed_and_a_probe_leaves_it_alone(part
 
 
 class _RandomTextSystem(evlp.System):
-    def act(self, frames, instructions):
+    def act(self, frames, instructions, still=None):
         rng = np.random.default_rng(len(frames))
         texts = [" ".join(rng.choice(envs.VOCAB, 8)) for _ in frames]
         return texts, None, None, None
@@ -953,6 +953,60 @@ def test_closed_loop_survives_a_garbage_planner():
     res = evlp.evaluate(_RandomTextSystem("garbage", tiny_cfg(), actor="oracle"), tasks=["stack-all", "alphabetical"],
                         episodes=2, progress=False)
     assert res["sr_mean"] == 0.0 and res["per_task"]["stack-all"]["grounding_errors"] > 0
+
+
+class _FixedTextSystem(evlp.System):
+    """Says one ungroundable plan every step and records what the loop tells it."""
+    def act(self, frames, instructions, still=None):
+        self.seen = getattr(self, "seen", []) + [still.copy()]
+        return ["pick nothing"] * len(frames), None, None, None
+
+
+def test_closed_loop_tells_the_system_which_rows_last_moved_nothing():
+    sys_ = _FixedTextSystem("stuck", tiny_cfg(), actor="oracle")
+    res = evlp.evaluate(sys_, tasks=["stack-all"], episodes=2, progress=False)
+    assert not sys_.seen[0].any() and all(s.all() for s in sys_.seen[1:]) and len(sys_.seen) > 2
+    assert res["per_task"]["stack-all"]["noop_failed"] == res["noop_failed"] == 1.0 and res["sr_mean"] == 0.0
+    assert res["undo_failed"] == res["progress_failed"] == 0.0
+
+
+def test_failed_steps_split_into_moved_nothing_undone_and_progress():
+    """Random pick/place on two tasks: every failed episode's step is counted once at most, in one of the three."""
+    class RandomActs(evlp.System):
+        def act(self, frames, instructions, still=None):
+            rng = np.random.default_rng(int(frames.sum()) % 1000)
+            return None, None, rng.random((len(frames), 2)), rng.random((len(frames), 2))
+    res = evlp.evaluate(RandomActs("random", tiny_cfg()), tasks=["stack-all", "move-all-to-area"], episodes=3,
+                        progress=False)
+    for v in res["per_task"].values():
+        if v["sr"] < 1:
+            parts = [v[k] for k in evlp.FAILED_STEPS]
+            assert all(0 <= p <= 1 for p in parts) and sum(parts) <= 1 + 1e-9 and parts[0] > 0
+
+
+def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
+    """plan(resample=...): rows marked sample their words (without words: their image), the rest stay greedy;
+    System(retry=True) samples reproducibly and, told nothing stuck, acts as the greedy system."""
+    cfg, D, tok, sem = parts
+    torch.manual_seed(0)
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(6))
+    for text in (True, False):
+        act, ids = model.plan(b["x_t"], b["instr"], text=text)
+        mark = torch.tensor([False, True] * 3)
+        a2, i2 = model.plan(b["x_t"], b["instr"], text=text, resample=mark)
+        changed = (a2 != act).any(1) if text else (i2 != ids).flatten(1).any(1)
+        assert not changed[~mark].any() and changed[mark].all(), text
+    frames = evlp.to_u8(b["x_t"])
+    instr = [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
+    pol = evlp.Policy(cfg, "multimodal").eval()
+    still = np.array([False, True] * 3)
+    runs = [evlp.System("r", cfg, tok, model, pol, retry=r).act(frames, instr, s)
+            for r, s in ((False, still), (True, still), (True, still), (True, None))]
+    assert runs[1][0] == evlp.System("r", cfg, tok, model, pol, retry=True).act(frames, instr, still)[0]
+    assert runs[3][0] == runs[0][0] and [t for t, s in zip(runs[1][0], still) if not s] == \
+        [t for t, s in zip(runs[0][0], still) if not s]
+    assert [t for t, s in zip(runs[1][0], still) if s] != [t for t, s in zip(runs[0][0], still) if s]
 
 
 def test_dagger_record_relabels_reached_states_with_the_oracle_step_and_its_frame():

@@ -1,0 +1,55 @@
+"""python experiments/retry.py --runs a,b [--actors policy,oracle] [--out FILE]: how often a failed closed-loop
+episode is stuck, and what a retry rule does about it (not in the paper).
+
+A greedy planner that sees the frame it saw before plans the same step again: when that step moved nothing (a
+place the policy misses, a tile that is not on the table) the episode repeats it until max_steps. For each
+finished run this evaluates, on the pipeline's test episodes, the system as the pipeline does (greedy) and with
+`System(retry=True)`: a row whose last step moved nothing samples its words from the planner (a visual planner:
+its subgoal image) instead of taking the argmax. Both report where the failed episodes' steps went (evaluate's
+`noop_failed`, `undo_failed`, `progress_failed`: moved nothing, lowered the task's progress, raised it; the rest
+moved something and left progress where it was). Writes results/retry.json (resumable per run and actor).
+"""
+import argparse
+import json
+import os
+import sys
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import evlp  # noqa: E402
+
+KEEP = ("sr_mean", "sr_family", "valid", "exact", "psnr", *evlp.FAILED_STEPS)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
+    ap.add_argument("--actors", default="policy", help="policy (the run's learned policy) and / or oracle")
+    ap.add_argument("--out", default="results/retry.json")
+    args = ap.parse_args()
+    res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
+    res.update(command="python " + " ".join(sys.argv), machine=evlp.machine())
+    for run in args.runs.split(","):
+        m = json.load(open(os.path.join("runs", run, "metrics.json")))
+        cfg = evlp.config_from_dict(m["config"])
+        _, (tok, _, planner, pol) = evlp.pipeline(cfg, progress=False, until="policy")   # loads the finished stages
+        for actor in args.actors.split(","):
+            for retry in (False, True):
+                key = f"{actor}_{'retry' if retry else 'greedy'}"
+                if key in res["runs"].get(run, {}):
+                    continue
+                system = evlp.System(run, cfg, tok, planner, "oracle" if actor == "oracle" else pol,
+                                     text=cfg.plan_text if actor == "policy" else True,
+                                     image=cfg.generate if actor == "policy" else False, retry=retry)
+                ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
+                res["runs"].setdefault(run, {})[key] = {k: ev[k] for k in KEEP if k in ev}
+                print(f"{run} {key}: SR {ev['sr_mean']:.3f}; failed episodes' steps: moved nothing "
+                      f"{ev['noop_failed']:.3f}, undid progress {ev['undo_failed']:.3f}, made progress "
+                      f"{ev['progress_failed']:.3f}")
+                json.dump(res, open(args.out, "w"), indent=1)
+        if "policy_greedy" in res["runs"][run]:   # the pipeline's own evaluation, reproduced
+            res["runs"][run]["pipeline_sr"] = m["eval"]["sr_mean"]
+            json.dump(res, open(args.out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
