@@ -1081,6 +1081,14 @@ def config_from_dict(d):
     return replace(c, adapter_kernel=c.adapter_kernel or c.group)
 
 
+def load_run(name, until="policy"):
+    """A finished run under runs/<name>: its metrics.json, its Config and (tok, sem, planner, policy) loaded stage by
+    stage by the pipeline (None past `until`)."""
+    m = json.load(open(os.path.join("runs", name, "metrics.json")))
+    cfg = config_from_dict(m["config"])
+    return m, cfg, pipeline(cfg, progress=False, until=until)[1]
+
+
 def config_diff(stored, cfg, fields=None):
     """{field: (stored, now)} for the `fields` (default: all) where a stored config dict and cfg differ."""
     a, b = asdict(config_from_dict(stored)), asdict(config_from_dict(asdict(cfg)))
@@ -1524,12 +1532,12 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
                 prev = obs[i]
                 if a is None:   # a failed step: nothing moves, the step still counts
                     e.steps += 1
-                    term, trunc = e.is_success(), e.steps >= e.max_steps
+                    term, trunc, gain = e.is_success(), e.steps >= e.max_steps, 0.0
                 else:
                     o, gain, term, trunc, _ = e.step(a)   # gain: the change of envs' progress
                     obs[i] = o["image"]
                 still[i] = np.array_equal(prev, obs[i])
-                outcome[i] += [still[i], a is not None and gain < 0, a is not None and gain > 0]
+                outcome[i] += [still[i], gain < 0, gain > 0]
                 if subgoals is not None:
                     stats["psnr"].append(float(psnr(subgoals[n], obs[i])[0]))
                     stats["ssim"].append(float(ssim(subgoals[n], obs[i])[0]))

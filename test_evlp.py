@@ -1003,7 +1003,7 @@ def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     still = np.array([False, True] * 3)
     runs = [evlp.System("r", cfg, tok, model, pol, retry=r).act(frames, instr, s)
             for r, s in ((False, still), (True, still), (True, still), (True, None))]
-    assert runs[1][0] == evlp.System("r", cfg, tok, model, pol, retry=True).act(frames, instr, still)[0]
+    assert runs[1][0] == runs[2][0]   # two fresh retry systems draw the same samples
     assert runs[3][0] == runs[0][0] and [t for t, s in zip(runs[1][0], still) if not s] == \
         [t for t, s in zip(runs[0][0], still) if not s]
     assert [t for t, s in zip(runs[1][0], still) if s] != [t for t, s in zip(runs[0][0], still) if s]

@@ -22,9 +22,7 @@ def main():
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     res.update(command="python " + " ".join(sys.argv), machine=evlp.machine())
     for run in args.runs.split(","):
-        m = json.load(open(os.path.join("runs", run, "metrics.json")))
-        cfg = evlp.config_from_dict(m["config"])
-        _, (tok, _, planner, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
+        m, cfg, (tok, _, planner, _) = evlp.load_run(run, until="planner")
         ev = evlp.evaluate(evlp.System(run, cfg, tok, planner, "oracle", text=True, image=False),
                            episodes=cfg.eval_episodes)
         res["runs"][run] = {"oracle_actor": {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact")},

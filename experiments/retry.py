@@ -29,9 +29,7 @@ def main():
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     res.update(command="python " + " ".join(sys.argv), machine=evlp.machine())
     for run in args.runs.split(","):
-        m = json.load(open(os.path.join("runs", run, "metrics.json")))
-        cfg = evlp.config_from_dict(m["config"])
-        _, (tok, _, planner, pol) = evlp.pipeline(cfg, progress=False, until="policy")   # loads the finished stages
+        m, cfg, (tok, _, planner, pol) = evlp.load_run(run)
         for actor in args.actors.split(","):
             for retry in (False, True):
                 key = f"{actor}_{'retry' if retry else 'greedy'}"
