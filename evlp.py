@@ -1492,11 +1492,13 @@ class System:
 FAILED_STEPS = ("noop_failed", "undo_failed", "progress_failed")   # shares of the failed episodes' steps
 
 
-def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=None):
+def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=None, on_step=None):
     """Closed loop on held-out test seeds (odd, from 10001): act, step, until success or max_steps.
     Runs all episodes of a task as one batch. Ungroundable text counts as a failed step and goes on.
     `record` (a dict of lists with envs.collect's keys) receives, for every state the system reaches, the
-    oracle's step from it and the frame that step would give (DAgger's relabelling; use train seeds)."""
+    oracle's step from it and the frame that step would give (DAgger's relabelling; use train seeds).
+    `on_step(task, episode, env_before, env_after, text, action, gain)` sees every step (a copy of the env before it;
+    text None without words, action None for a failed step)."""
     tasks = list(envs.TASKS) if tasks is None else tasks
     per_task = {}
     for task in tqdm(tasks, desc=f"eval {system.name}", disable=not progress, leave=False):
@@ -1529,7 +1531,7 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
                         stats["grounding_errors"].append(1)
                 else:
                     a = np.array([*picks[n], *places[n]], np.float32)
-                prev = obs[i]
+                prev, before = obs[i], copy.deepcopy(e) if on_step is not None else None
                 if a is None:   # a failed step: nothing moves, the step still counts
                     e.steps += 1
                     term, trunc, gain = e.is_success(), e.steps >= e.max_steps, 0.0
@@ -1537,6 +1539,8 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
                     o, gain, term, trunc, _ = e.step(a)   # gain: the change of envs' progress
                     obs[i] = o["image"]
                 still[i] = np.array_equal(prev, obs[i])
+                if on_step is not None:
+                    on_step(task, i, before, e, texts[n] if texts is not None else None, a, gain)
                 outcome[i] += [still[i], gain < 0, gain > 0]
                 if subgoals is not None:
                     stats["psnr"].append(float(psnr(subgoals[n], obs[i])[0]))

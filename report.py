@@ -905,6 +905,56 @@ def retry(r, name="retry.json"):
     return out
 
 
+STEP_ERRORS_READING = ""
+
+
+def step_errors(r, name="step_errors.json"):
+    """What each closed-loop step of the learned policy did, beside what its words would have done
+    (experiments/step_errors.py): class shares of the failed episodes' steps per run, then per family over the runs."""
+    cls, runs = r["classes"], r["runs"]
+    cols = [*(f"words {c}" for c in cls["words"]), "words would raise", *(f"picked {c}" for c in cls["pick"]),
+            *cls["outcome"]]
+
+    def cells(s):
+        return [*(f(s["words"][c]) for c in cls["words"]), f(s["words_gain"]), *(f(s["pick"][c]) for c in cls["pick"]),
+                *(f(s["outcome"][c]) for c in cls["outcome"])]
+    out = [f"### What each step of a failed episode did: `{r['command']}` (`results/{name}`)",
+           f"Measured on {machine(r)}. Not in the paper. Every step of the pipeline's own closed-loop evaluation (greedy "
+           "planner, the run's multimodal policy, 50 episodes per task), set beside what its words would have done. "
+           "Words: the oracle's next step (`exact`), another step that raises progress (`valid`), a groundable step that "
+           "does not (`wrong`), or text the env cannot ground: its object is not on the table (`no_object`), is under "
+           "another (`covered`), its target is missing or cannot take it (`bad_target`), it does not parse. `words would "
+           "raise`: executing the words (the oracle actor, on a copy of the env) would raise progress. Picked: the words' "
+           "object, another object the instruction names, one it does not name (those must stay put: moving one halves "
+           "progress for good), nothing (a missed pick). Outcome: moved nothing, lowered progress, left it, raised it. "
+           "Shares of the failed episodes' steps, all tasks pooled:", "",
+           header("run", "SR", "steps", *cols)]
+    for run, v in runs.items():
+        s = v["shares"]["failed"]["pooled"]
+        out.append(row(run, f(v["sr_mean"]), s["steps"], *cells(s)))
+    out += ["", f"Per family, the failed episodes' steps pooled over the {len(runs)} runs:", "", header("family", "steps", *cols)]
+    for fam in (*FAMILIES, "pooled"):
+        counts = {}
+        for v in runs.values():
+            for k, n in v["failed"][fam].items():
+                counts[k] = counts.get(k, 0) + n
+        total = sum(counts.values())
+        def part(i, c):
+            return sum(n for k, n in counts.items() if k.split("|")[i] == str(c)) / total
+        out.append(row(fam, total, *(f(part(0, c)) for c in cls["words"]), f(part(1, 1)),
+                       *(f(part(2, c)) for c in cls["pick"]), *(f(part(3, c)) for c in cls["outcome"])))
+    blame = [(v["shares"]["failed"]["pooled"]) for v in runs.values()]
+    out += ["", "Of the failed episodes' steps that did not raise progress, the share whose words would have: "
+            + pm([b["stalled_told_well"] for b in blame]) + "; of those the policy picked the words' object "
+            + pm([b["stalled_told_well_pick"]["words_object"] for b in blame]) + ", nothing "
+            + pm([b["stalled_told_well_pick"]["nothing"] for b in blame]) + ". Of the steps that left progress where it "
+            "was, the policy had picked the words' object " + pm([b["neutral_pick"]["words_object"] for b in blame])
+            + ", another named object " + pm([b["neutral_pick"]["named_other"] for b in blame]) + ", an unnamed one "
+            + pm([b["neutral_pick"]["unnamed"] for b in blame]) + ". Of the steps that raised progress, the words would "
+            "not have in " + pm([b["raised_told_badly"] for b in blame]) + " (over runs). " + STEP_ERRORS_READING]
+    return out
+
+
 def oracle_actor(r, name="oracle_actor_regsem.json", pairs=REG_PAIRS, intro=""):
     """Planner + oracle actor on plain pipeline runs (experiments/oracle_actor.py), paired seed for seed."""
     runs = r["runs"]
@@ -1090,7 +1140,7 @@ def report():
                                           PIPELINE_REGSEM), "pipeline_regsem_s0.json"),
                paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
                section(oracle_actor, "oracle_actor_regsem.json"),
-               section(retry, "retry.json"),
+               section(retry, "retry.json"), section(step_errors, "step_errors.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
                                           "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s1.json", "MaskGIT-style decoding at seed 1",

@@ -984,6 +984,46 @@ def test_failed_steps_split_into_moved_nothing_undone_and_progress():
             assert all(0 <= p <= 1 for p in parts) and sum(parts) <= 1 + 1e-9 and parts[0] > 0
 
 
+def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outcomes(monkeypatch):
+    """evaluate's on_step hook: one call per step, with a copy of the env before it whose gain adds up to the episode's
+    progress; step_errors.py's classes on hand-made steps (the oracle's own step, a missing tile, an empty pick)."""
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from step_errors import pick_class, words_class
+    class RandomActs(evlp.System):
+        def act(self, frames, instructions, still=None):
+            rng = np.random.default_rng(int(frames.sum()) % 1000)
+            return None, None, rng.random((len(frames), 2)), rng.random((len(frames), 2))
+    seen, final = [], {}
+    def on_step(task, episode, before, after, text, action, gain):
+        assert before is not after and before.steps + 1 == after.steps and text is None
+        seen.append((task, episode, gain))
+        final[task, episode] = after
+    evlp.evaluate(RandomActs("random", tiny_cfg()), tasks=["stack-all", "move-color-to-zone"], episodes=3,
+                  progress=False, on_step=on_step)
+    assert len(seen) == sum(e.steps for e in final.values()) and len(final) == 6
+    for (task, episode), e in final.items():
+        assert abs(sum(g for t, i, g in seen if (t, i) == (task, episode)) - e.progress()) < 1e-9
+    env = envs.BlockWorldEnv("move-color-to-zone")
+    env.reset(seed=1)
+    text, pick, _ = env.oracle_step()
+    assert words_class(env, text) == ("exact", True) and pick_class(env, text, np.array([*pick, 0.5, 0.5])) == "words_object"
+    assert words_class(env, "pick the red letter Q and place it at the slot 1") == ("no_object", False)
+    obj = envs.ACTION_RE.match(text)["obj"]
+    assert words_class(env, f"pick the {obj} and place it on the {obj}") == ("bad_target", False)
+    assert words_class(env, "pick the red") == ("unparsable", False)
+    stack = envs.BlockWorldEnv("stack-all")
+    stack.reset(seed=0)
+    step = stack.oracle_step()
+    top, below = envs.ACTION_RE.match(step[0])["obj"], envs.ACTION_RE.match(step[0])["tgt"]
+    stack.step(np.array([*step[1], *step[2]], np.float32))
+    assert words_class(stack, f"pick the {below} and place it on the {top}") == ("covered", False)
+    empty = next(np.array([x, y, 0.5, 0.5]) for x in np.linspace(0.05, 0.95, 19) for y in np.linspace(0.05, 0.95, 19)
+                 if env._topmost(x, y, kinds=("block", "letter")) is None)
+    assert pick_class(env, text, empty) == "nothing" and pick_class(env, text, None) == "nothing"
+    other = [o for j, o in enumerate(env.objects) if o.movable and j not in env.goal.named]   # the other colours
+    assert other and pick_class(env, text, np.array([other[0].x, other[0].y, 0.5, 0.5])) == "unnamed"
+
+
 def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     """plan(resample=...): rows marked sample their words (without words: their image), the rest stay greedy;
     System(retry=True) samples reproducibly and, told nothing stuck, acts as the greedy system."""
