@@ -116,6 +116,8 @@ class Config:
     policy_width: int = 16          # policy conv channels
     goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
     policy_coords: bool = False     # not in the paper: x, y coordinate input channels (CoordConv) for words naming places
+    policy_goal: str = "true"       # goal images the policy trains on: "true" next frames (App. E) | "generated" (not in
+                                    # the paper): the trained planner's greedy subgoal for the demo's own words
     # DAgger (Ross et al. 2011; not in the paper): the oracle relabels the states the system itself reaches
     dagger_rounds: int = 0          # rounds after the policy stage: roll out, relabel, fine-tune planner + policy
     dagger_episodes: int = 50       # rollouts per task per round on train seeds (0 = the same fine-tuning, no new data)
@@ -967,7 +969,7 @@ def policy_loss(policy, b, goal_dropout=0.0):
     S = b["x_t"].shape[-1]
     text = b["instr"] if policy.mode == "instruction" else b["act"]
     zero = torch.zeros(len(b["x_t"]), 1, S, S, device=b["x_t"].device)
-    goal = b["x_next"]
+    goal = b.get("goal", b["x_next"])   # the planner's subgoals where the policy trains on them (policy_goal)
     if policy.mode == "multimodal" and goal_dropout > 0:
         drop = torch.rand(len(goal), 1, 1, 1, device=goal.device) < goal_dropout
         goal = torch.where(drop, b["x_t"], goal)
@@ -1054,7 +1056,7 @@ TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed w
     "semantic": ("seed", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
     "planner_dagger": (*_LAST, "dagger_steps"),
-    "policy": ("seed", "episodes", "batch", "policy_steps", "goal_dropout"),   # not the planner: tables share it
+    "policy": ("seed", "episodes", "batch", "policy_steps", "goal_dropout", "policy_goal"),   # tables share it
 }
 
 
@@ -1422,6 +1424,19 @@ def planner_metrics(model, tok, V, cfg, reward=True):
     return out
 
 
+@torch.no_grad()
+def generated_goals(model, tok, D, cfg, batch=64):
+    """The planner's greedy subgoal image for each transition, given its instruction, x_t and the demo's own words
+    (teacher-forced, one pass): what the policy is shown in closed loop, where the words are right. (n, 3, S, S)."""
+    out = []
+    for i in tqdm(range(0, len(D["x_t"]), batch), desc="subgoals", leave=False):
+        b = batch_of(D, slice(i, i + batch), cfg.device)
+        _, img = model([b["x_t"]], _task(len(b["x_t"]), "<plan>", cfg.device), b["instr"],
+                       b["act_in"] if cfg.plan_text else None)
+        out.append(tok.decode(targets_to_ids(img.argmax(-1), cfg)).cpu())
+    return torch.cat(out)
+
+
 def train_policy(cfg, mode, D, pol=None, steps=None, probe=None):
     """Train a fresh policy, or fine-tune `pol` for `steps` (DAgger rounds); `probe(pol)` is logged 9 times."""
     fresh = pol is None
@@ -1665,8 +1680,14 @@ def pipeline(cfg, progress=True, until=None):
         return metrics, (tok, sem, model, None)
 
     mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
+    if cfg.policy_goal not in ("true", "generated") or (cfg.policy_goal == "generated" and (cfg.ar or cfg.maskgit_steps)):
+        raise ValueError(f"policy_goal must be 'true' or 'generated' (the one-pass head's), got {cfg.policy_goal!r}")
+    seen = D   # the policy's training rows, with the planner's subgoals where it trains on them
+    if cfg.policy_goal == "generated" and mode in ("image", "multimodal") and not os.path.exists(
+            os.path.join(run, f"policy_{mode}.pt")):
+        seen = {**D, "goal": timed("subgoals", lambda: generated_goals(model, tok, D, cfg))}
     pol = Policy(cfg, mode).to(cfg.device)
-    stage(f"policy_{mode}", "policy", {"policy": pol}, lambda: _train_into(pol, train_policy(cfg, mode, D)),
+    stage(f"policy_{mode}", "policy", {"policy": pol}, lambda: _train_into(pol, train_policy(cfg, mode, seen)),
           lambda: policy_metrics(pol.eval(), V, cfg))
     pol.eval()
     if until == "policy":
@@ -1941,8 +1962,18 @@ def _config_from_args(args):
 
 
 def _field_help():
-    """Each Config field's comment in the dataclass source, shown by --help (written once, read in both places)."""
-    return dict(re.findall(r"^ +(\w+): \w+ = .+?# (.+)$", inspect.getsource(Config), re.M))
+    """Each Config field's comment in the dataclass source, shown by --help (written once, read in both places); a
+    comment continues on the deeper-indented comment lines below it (a section's header comment is indented 4)."""
+    helps, last = {}, None
+    for line in inspect.getsource(Config).splitlines():
+        field, more = re.match(r" +(\w+): \w+ = .+?# (.+)$", line), re.match(r" {8,}# (.+)$", line)
+        if field:
+            last, helps[field[1]] = field[1], field[2]
+        elif more and last:
+            helps[last] += " " + more[1]
+        else:
+            last = None
+    return helps
 
 
 def _device(name):

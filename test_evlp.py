@@ -890,6 +890,22 @@ def test_coordinate_channels_let_the_policy_tell_positions_of_a_uniform_table_ap
         assert torch.allclose(a, b, atol=1e-6) != coords
 
 
+def test_generated_goals_are_the_planners_teacher_forced_subgoals_and_the_policy_trains_on_them(parts):
+    """policy_goal="generated": each row's goal is the decoded argmax of the planner's image logits given the demo's
+    own words (the SFT pass), and policy_loss reads b["goal"] in place of x_next."""
+    cfg, D, tok, sem = parts
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    goals = evlp.generated_goals(model, tok, D, cfg, batch=5)
+    assert goals.shape == D["x_next"].shape and 0 <= goals.min() and goals.max() <= 1
+    b = evlp.batch_of(D, torch.arange(3))
+    with torch.no_grad():
+        _, img = evlp.sft_loss(model, b)
+    assert torch.allclose(goals[:3], tok.decode(evlp.targets_to_ids(img.argmax(-1), cfg)), atol=1e-5)
+    pol = evlp.Policy(cfg, "image")
+    assert evlp.policy_loss(pol, {**b, "goal": goals[:3]}) != evlp.policy_loss(pol, b)
+    assert evlp.policy_loss(pol, {**b, "goal": b["x_next"]}) == evlp.policy_loss(pol, b)
+
+
 def test_policy_training_logs_its_heldout_probe_nine_times_along_the_schedule(parts):
     cfg, D, tok, sem = parts
     cfg = evlp.replace(cfg, policy_steps=16)
@@ -902,6 +918,8 @@ def test_policy_training_logs_its_heldout_probe_nine_times_along_the_schedule(pa
 def test_every_config_field_is_documented_and_help_shows_it(capsys):
     docs = evlp._field_help()
     assert set(docs) == {f.name for f in evlp.fields(evlp.Config)} and all(docs.values())
+    assert docs["query_locality"].endswith("at its own grid position (a locality prior)")   # a comment's second line
+    assert "App. E" not in docs["copy_logit"]   # ... and not the next section's header
     with pytest.raises(SystemExit):
         evlp.main(["--help"])
     assert "planner peak learning rate (AdamW, 3% warmup" in capsys.readouterr().out
@@ -988,7 +1006,7 @@ def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outc
     """evaluate's on_step hook: one call per step, with a copy of the env before it whose gain adds up to the episode's
     progress; step_errors.py's classes on hand-made steps (the oracle's own step, a missing tile, an empty pick)."""
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
-    from step_errors import pick_class, words_class
+    from step_errors import pick_class, replay_with_goal, words_class
     class RandomActs(evlp.System):
         def act(self, frames, instructions, still=None):
             rng = np.random.default_rng(int(frames.sum()) % 1000)
@@ -1020,6 +1038,14 @@ def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outc
     empty = next(np.array([x, y, 0.5, 0.5]) for x in np.linspace(0.05, 0.95, 19) for y in np.linspace(0.05, 0.95, 19)
                  if env._topmost(x, y, kinds=("block", "letter")) is None)
     assert pick_class(env, text, empty) == "nothing" and pick_class(env, text, None) == "nothing"
+    class Fixed:   # a stand-in policy that acts one fixed pick-and-place
+        def __init__(self, a):
+            self.a = torch.tensor(np.asarray(a, np.float32))[None]
+        def act(self, x, goal, words):
+            return self.a[:, :2], self.a[:, 2:]
+    goal = torch.zeros(1, 3, 64, 64)
+    assert replay_with_goal(env, Fixed([*pick, *env.oracle_step()[2]]), goal, text)
+    assert not replay_with_goal(env, Fixed(empty), goal, text) and env.oracle_step()[0] == text   # env untouched
     other = [o for j, o in enumerate(env.objects) if o.movable and j not in env.goal.named]   # the other colours
     assert other and pick_class(env, text, np.array([other[0].x, other[0].y, 0.5, 0.5])) == "unnamed"
 
