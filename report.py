@@ -905,7 +905,19 @@ def retry(r, name="retry.json"):
     return out
 
 
-STEP_ERRORS_READING = ""
+STEP_ERRORS_READING = (
+    "Reading (EVLP RSFT at today's default, seeds 0-2). The words are the larger cause: of the failed episodes' steps "
+    "that did not raise progress, the words would have in only 0.21 +- 0.02 (matching 0.52, sort 0.37, stacking 0.28, "
+    "the letter families 0.03-0.09). In the letter families 86-94% of those steps' words name a tile that is not on "
+    "the table (the letter is written, not read: 'Letters: read, or memorized?'); the policy, following the subgoal "
+    "image, still moves a tile, the wrong one, and in shape and spell 0.36 and 0.29 of the steps move a tile the "
+    "instruction does not name, which loses the episode for good. Of all the steps that raised progress, 0.40 +- 0.02 had words "
+    "that would not have (0.80-0.89 in the letter families): the image carried those moves. Where the words are right, "
+    "the generated subgoal costs a quarter of the steps: the policy raises progress at 0.59 of the exact-word steps "
+    "with it and at 0.84 with the tokenizer's reconstruction of the true next frame (0.87 with the frame itself); in "
+    "the letter families 0.21-0.35 against 0.96-1.00, so there the subgoal image is wrong even when the words are "
+    "right. The policy's own misses are the rest, largest in matching (0.66 with the true frame). Fixing the subgoal alone would lift at most the exact-word steps, 15% of the failed "
+    "episodes' steps.")
 
 
 def step_errors(r, name="step_errors.json"):
@@ -932,17 +944,22 @@ def step_errors(r, name="step_errors.json"):
     for run, v in runs.items():
         s = v["shares"]["failed"]["pooled"]
         out.append(row(run, f(v["sr_mean"]), s["steps"], *cells(s)))
-    out += ["", f"Per family, the failed episodes' steps pooled over the {len(runs)} runs:", "", header("family", "steps", *cols)]
+    out += ["", f"Per family, the failed episodes' steps pooled over the {len(runs)} runs; `stalled, words would raise`: of the "
+            "steps that did not raise progress, the share whose words would have (the policy's miss); `raised, words would "
+            "not`: of the steps that raised progress, the share whose words would not have (the image carried the move):", "",
+            header("family", "steps", *cols, "stalled, words would raise", "raised, words would not")]
     for fam in (*FAMILIES, "pooled"):
         counts = {}
         for v in runs.values():
             for k, n in v["failed"][fam].items():
                 counts[k] = counts.get(k, 0) + n
         total = sum(counts.values())
-        def part(i, c):
-            return sum(n for k, n in counts.items() if k.split("|")[i] == str(c)) / total
+        def part(i, c, raised=None):   # the share of key field i == c, among the steps that raised progress or not
+            keep = {k: n for k, n in counts.items() if raised is None or k.endswith("|progress") == raised}
+            return sum(n for k, n in keep.items() if k.split("|")[i] == str(c)) / sum(keep.values())
         out.append(row(fam, total, *(f(part(0, c)) for c in cls["words"]), f(part(1, 1)),
-                       *(f(part(2, c)) for c in cls["pick"]), *(f(part(3, c)) for c in cls["outcome"])))
+                       *(f(part(2, c)) for c in cls["pick"]), *(f(part(3, c)) for c in cls["outcome"]),
+                       f(part(1, 1, raised=False)), f(part(1, 0, raised=True))))
     blame = [(v["shares"]["failed"]["pooled"]) for v in runs.values()]
     out += ["", "Of the failed episodes' steps that did not raise progress, the share whose words would have: "
             + pm([b["stalled_told_well"] for b in blame]) + "; of those the policy picked the words' object "
@@ -951,8 +968,17 @@ def step_errors(r, name="step_errors.json"):
             "was, the policy had picked the words' object " + pm([b["neutral_pick"]["words_object"] for b in blame])
             + ", another named object " + pm([b["neutral_pick"]["named_other"] for b in blame]) + ", an unnamed one "
             + pm([b["neutral_pick"]["unnamed"] for b in blame]) + ". Of the steps that raised progress, the words would "
-            "not have in " + pm([b["raised_told_badly"] for b in blame]) + " (over runs). " + STEP_ERRORS_READING]
-    return out
+            "not have in " + pm([b["raised_told_badly"] for b in blame]) + " (over runs)."]
+    out += ["", "Where the words are exact (all episodes), the share of steps that raised progress in closed loop (the "
+            "generated subgoal as the policy's goal), and replayed from the same state with the true next frame or its "
+            "tokenizer reconstruction as the goal; per family, pooled over the runs:", "",
+            header("family", "steps", "generated subgoal", "true next frame, tokenized", "true next frame")]
+    for fam in (*FAMILIES, "pooled"):
+        c = {k: sum(v["exact_words"][fam].get(k, 0) for v in runs.values())
+             for k in ("steps", "raised", "raised_recon_goal", "raised_true_goal")}
+        n = c["steps"]
+        out.append(row(fam, n, *(f(c[k] / n if n else None) for k in ("raised", "raised_recon_goal", "raised_true_goal"))))
+    return out + ["", STEP_ERRORS_READING]
 
 
 def oracle_actor(r, name="oracle_actor_regsem.json", pairs=REG_PAIRS, intro=""):

@@ -10,7 +10,10 @@ every step of the pipeline's own evaluation (greedy planner, the run's multimoda
 - what the policy picked: the words' object, another object the instruction names, an object it does not name
   (moving one costs the episode: such objects must stay put), or nothing (a missed pick);
 - the step's outcome: moved nothing, lowered progress, left it (`neutral`), raised it.
-Counts per family, over all steps and over the failed episodes' steps, go to results/step_errors.json.
+Counts per family, over all steps and over the failed episodes' steps, go to results/step_errors.json. Where the
+words are exact, the step is also replayed from the same state with the policy given the true next frame (the
+oracle's step executed) and its tokenizer reconstruction as its goal instead of the generated subgoal: how often
+each raises progress separates the subgoal image's share of a missed step from the policy's own.
 """
 import argparse
 import copy
@@ -20,6 +23,7 @@ import sys
 from collections import Counter
 
 import numpy as np
+import torch
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
@@ -63,6 +67,23 @@ def pick_class(env, text, action):
     return "named_other" if j in env.goal.named else "unnamed"
 
 
+def replay_with_goal(env, pol, goal, text):
+    """Does the policy raise progress from env's state given `goal` (B=1, 3, S, S) and the words `text`?"""
+    x = torch.from_numpy(env.render()[None]).permute(0, 3, 1, 2).float() / 255
+    pick, place = pol.act(x, goal, evlp._encode_texts([text], evlp.L_ACT))
+    return copy.deepcopy(env).step(np.array([*pick[0].tolist(), *place[0].tolist()], np.float32))[1] > 0
+
+
+def true_goal_steps(env, pol, tok, text):
+    """For exact words: (raised with the true next frame as goal, raised with its tokenizer reconstruction)."""
+    pick, place = env.ground(text)
+    x_next = copy.deepcopy(env).step(np.array([*pick, *place], np.float32))[0]["image"]
+    goal = torch.from_numpy(x_next[None]).permute(0, 3, 1, 2).float() / 255
+    with torch.no_grad():
+        recon = tok.decode(tok.encode(goal))
+    return replay_with_goal(env, pol, goal, text), replay_with_goal(env, pol, recon, text)
+
+
 def trace(run, tasks=None, episodes=None):
     """Evaluate a finished run as its pipeline did; returns (eval metrics, per-step rows)."""
     _, cfg, (tok, _, planner, pol) = evlp.load_run(run)
@@ -72,9 +93,10 @@ def trace(run, tasks=None, episodes=None):
         moved = not np.array_equal(before.render(), after.render())
         outcome = "noop" if not moved else "undo" if gain < 0 else "progress" if gain > 0 else "neutral"
         words, words_gain = words_class(before, text)
+        true_goal = true_goal_steps(before, pol, tok, text) if words == "exact" else None
         rows.append({"task": task, "episode": episode, "words": words, "words_gain": words_gain,
-                     "pick": pick_class(before, text, action), "outcome": outcome,
-                     "success": after.is_success(), "steps_left": after.max_steps - after.steps})
+                     "pick": pick_class(before, text, action), "outcome": outcome, "true_goal": true_goal,
+                     "success": after.is_success()})
 
     system = evlp.System(run, cfg, tok, planner, pol, text=cfg.plan_text, image=cfg.generate)
     ev = evlp.evaluate(system, tasks, episodes or cfg.eval_episodes, on_step=on_step)
@@ -94,6 +116,13 @@ def summarize(rows):
             by[envs.TASKS[r["task"]].family][key] += 1
             by["pooled"][key] += 1
         out[scope] = {f: dict(sorted(c.items())) for f, c in by.items()}
+    exact = {f: Counter() for f in (*envs.FAMILIES, "pooled")}   # the steps with exact words, every episode
+    for r in rows:
+        if r["true_goal"] is not None:
+            for f in (envs.TASKS[r["task"]].family, "pooled"):
+                exact[f].update(steps=1, raised=int(r["outcome"] == "progress"), raised_true_goal=int(r["true_goal"][0]),
+                                raised_recon_goal=int(r["true_goal"][1]))
+    out["exact_words"] = {f: dict(c) for f, c in exact.items()}
     return out
 
 
