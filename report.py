@@ -835,8 +835,33 @@ ET_SEEDS = ("Today's default (the lr1e3 runs of the section above) against `--en
             "differ. Stage seconds are not a measurement (runs were paused while other commands ran).")
 
 
-def paired_seeds(title, pairs, field, intro):
-    """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished)."""
+PGEN_PAIRS = (("lr1e3_amd25", "pgen_s0"), ("lr1e3_s1_amd26", "pgen_s1"), ("lr1e3_s2_amd26", "pgen_s2"))
+PGEN_SEEDS = ("Not in the paper. Today's default (the lr1e3 runs of the LR table above, whose every stage and SR "
+              "ablations_lr1e3_s<seed>_A_full repeats) against `--policy_goal generated`, seed for seed: `python evlp.py "
+              "--name pgen_sS --seed S --policy_goal generated` for S = 0, 1, 2 (session 41), each started from "
+              "ablations_lr1e3_sS_A_full's demos, tokenizer, semantic encoder and planner stages (copied into its run "
+              "directory, `tables._share`), so only the policy differs: it trains on the planner's greedy subgoal for "
+              "each training transition, given the demo's own words, in place of the true next frame (the same "
+              "initialization, batches and goal dropout). Generating the 13,551 subgoals took 91 s at seed 0 (the `subgoals` timer). ")
+PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.149 / 0.161 -> 0.132 / 0.153 / 0.173), "
+                "most in stacking (0.39 / 0.43 / 0.45 -> 0.43 / 0.46 / 0.51); the letter families stay where they were. "
+                "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
+                "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
+                "below: not by executing right words better. The default keeps App. E's true frames.")
+STEP_ERRORS_PGEN = (
+    "Reading, against the section above (the same planners, words and episodes up to where the policies differ): the gain "
+    "is not the one intended. Where the words are exact, the policy trained on its planner's subgoals raises progress at "
+    "0.61 of the steps with the generated subgoal, against 0.59 for the default policy (the block families +0.02 to +0.05, "
+    "spell 0.09 against 0.21), and at 0.74 with the true next frame (0.87). What changed is what it does when the image "
+    "does not show it a move it can make: of the failed episodes' steps it picks nothing in 0.36-0.48 (the default "
+    "0.13-0.22), so 0.41-0.51 move nothing (0.15-0.23), and it picks an object the instruction does not name in "
+    "0.06-0.08 (0.12-0.14). A missed pick costs a step, a moved distractor the episode: trained on goals that often "
+    "disagree with their labels, the policy leaves the table alone more often where it is unsure.")
+
+
+def paired_seeds(title, pairs, field, intro, before=0.0):
+    """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished);
+    `before`: the field's value in runs saved before it existed (its default then)."""
     pairs = [(load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json"), a, b) for a, b in pairs]
     pairs = [p for p in pairs if p[0] is not None and p[1] is not None]
     if len(pairs) < 2:
@@ -848,7 +873,7 @@ def paired_seeds(title, pairs, field, intro):
                   "closed-loop SR", *FAMILIES)]
     by_value = {}
     for r in (r for p in pairs for r in p[:2]):
-        c, st, ev = {field: 0.0, **r["config"]}, r["stages"], r["eval"]   # a field added later: its default (0 = off)
+        c, st, ev = {field: before, **r["config"]}, r["stages"], r["eval"]
         by_value.setdefault(c[field], []).append(ev["sr_mean"])
         out.append(row(c["name"], c["seed"], c[field], f(st["tokenizer"]["psnr"], 2),
                        f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
@@ -920,7 +945,7 @@ STEP_ERRORS_READING = (
     "episodes' steps.")
 
 
-def step_errors(r, name="step_errors.json"):
+def step_errors(r, name="step_errors.json", title="What each step of a failed episode did", reading=STEP_ERRORS_READING):
     """What each closed-loop step of the learned policy did, beside what its words would have done
     (experiments/step_errors.py): class shares of the failed episodes' steps per run, then per family over the runs."""
     cls, runs = r["classes"], r["runs"]
@@ -930,7 +955,7 @@ def step_errors(r, name="step_errors.json"):
     def cells(s):
         return [*(f(s["words"][c]) for c in cls["words"]), f(s["words_gain"]), *(f(s["pick"][c]) for c in cls["pick"]),
                 *(f(s["outcome"][c]) for c in cls["outcome"])]
-    out = [f"### What each step of a failed episode did: `{r['command']}` (`results/{name}`)",
+    out = [f"### {title}: `{r['command']}` (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Every step of the pipeline's own closed-loop evaluation (greedy "
            "planner, the run's multimodal policy, 50 episodes per task), set beside what its words would have done. "
            "Words: the oracle's next step (`exact`), another step that raises progress (`valid`), a groundable step that "
@@ -978,7 +1003,7 @@ def step_errors(r, name="step_errors.json"):
              for k in ("steps", "raised", "raised_recon_goal", "raised_true_goal")}
         n = c["steps"]
         out.append(row(fam, n, *(f(c[k] / n if n else None) for k in ("raised", "raised_recon_goal", "raised_true_goal"))))
-    return out + ["", STEP_ERRORS_READING]
+    return out + ["", reading]
 
 
 def oracle_actor(r, name="oracle_actor_regsem.json", pairs=REG_PAIRS, intro=""):
@@ -1166,7 +1191,11 @@ def report():
                                           PIPELINE_REGSEM), "pipeline_regsem_s0.json"),
                paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
                section(oracle_actor, "oracle_actor_regsem.json"),
+               paired_seeds("The policy trained on the planner's subgoals", PGEN_PAIRS, "policy_goal",
+                            PGEN_SEEDS + PGEN_READING, before="true"),
                section(retry, "retry.json"), section(step_errors, "step_errors.json"),
+               section(lambda r: step_errors(r, "step_errors_pgen.json", "Each step again, with the policy trained on the "
+                                             "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
                                           "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s1.json", "MaskGIT-style decoding at seed 1",
