@@ -125,6 +125,16 @@ class Config:
     # evaluation
     eval_episodes: int = 50         # closed-loop test episodes per task (odd seeds from 10001)
 
+    CHOICES = {"reward": ("dynamic", "dynamic_decoded", "compress", "incompress"),
+               "policy": ("language", "image", "multimodal", "instruction"), "policy_goal": ("true", "generated")}
+
+    def __post_init__(self):   # a misspelt choice fails here, before any stage trains (SPEC section 6)
+        for name, ok in self.CHOICES.items():
+            if getattr(self, name) not in ok:
+                raise ValueError(f"{name} must be one of {', '.join(ok)}; got {getattr(self, name)!r}")
+        if self.policy_goal == "generated" and (self.ar or self.maskgit_steps):
+            raise ValueError("policy_goal='generated' reads the one-pass head's teacher-forced subgoals, not AR / MaskGIT's")
+
     @property
     def grid(self):                 # tokenizer token grid side
         return self.image_size // self.tok_down
@@ -1680,8 +1690,6 @@ def pipeline(cfg, progress=True, until=None):
         return metrics, (tok, sem, model, None)
 
     mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
-    if cfg.policy_goal not in ("true", "generated") or (cfg.policy_goal == "generated" and (cfg.ar or cfg.maskgit_steps)):
-        raise ValueError(f"policy_goal must be 'true' or 'generated' (the one-pass head's), got {cfg.policy_goal!r}")
     seen = D   # the policy's training rows, with the planner's subgoals where it trains on them
     if cfg.policy_goal == "generated" and mode in ("image", "multimodal") and not os.path.exists(
             os.path.join(run, f"policy_{mode}.pt")):
@@ -1955,7 +1963,10 @@ def _config_from_args(args):
         v = getattr(args, f.name, None)
         if v is not None:
             overrides[f.name] = v
-    cfg = replace(cfg, **overrides)
+    try:
+        cfg = replace(cfg, **overrides)
+    except ValueError as e:   # Config's own check of a choice
+        raise SystemExit(f"evlp.py: error: {e}") from None
     if args.quick and "name" not in overrides:
         cfg = replace(cfg, name="quick")
     return cfg

@@ -915,6 +915,18 @@ def test_policy_training_logs_its_heldout_probe_nine_times_along_the_schedule(pa
     assert "heldout_curve" not in evlp.train_policy(cfg, "language", D)[1]
 
 
+def test_a_misspelt_choice_fails_before_any_stage_trains(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    for field, bad in (("policy", "multi"), ("policy_goal", "gen"), ("reward", "dynamc")):
+        with pytest.raises(ValueError, match=f"{field} must be one of"):
+            evlp.Config(**{field: bad})
+        with pytest.raises(SystemExit, match=f"{field} must be one of"):
+            evlp.main([f"--{field}", bad, "--name", "never"])
+    with pytest.raises(ValueError, match="one-pass"):
+        evlp.Config(policy_goal="generated", ar=True)
+    assert not os.path.exists("runs")   # nothing was written
+
+
 def test_every_config_field_is_documented_and_help_shows_it(capsys):
     docs = evlp._field_help()
     assert set(docs) == {f.name for f in evlp.fields(evlp.Config)} and all(docs.values())
