@@ -848,6 +848,14 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
                 "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
                 "below: not by executing right words better. The default keeps App. E's true frames.")
+RETRY_PGEN = (
+    "With the policy trained on its planner's subgoals 40-49% of the failed episodes' steps move nothing (the default "
+    "policy: 16-23%, 'Stuck on a step that moves nothing' above), and the retry rule gains at every seed, +0.013 +- 0.001 "
+    "against +0.003 +- 0.003 with the default policy. The two options fit together: the policy leaves the table alone "
+    "where the image shows it no move it can make, and the planner then samples other words. Together 0.144 / 0.167 / "
+    "0.185 (0.166 +- 0.017) against the default's 0.125 / 0.149 / 0.161, paired +0.020 +- 0.003, as much as 3x the last "
+    "planner stage gives (rsft1200, 0.166 +- 0.008) for 91-101 s of subgoal generation; the letter families stay at "
+    "0.00-0.12. Neither is in the paper, and the default keeps both off.")
 STEP_ERRORS_PGEN = (
     "Reading, against the section above (the same planners, words and episodes up to where the policies differ): the gain "
     "is not the one intended. Where the words are exact, the policy trained on its planner's subgoals raises progress at "
@@ -900,9 +908,9 @@ RETRY_READING = ("With the learned multimodal policy, what fails is not being st
                  "states none; `System(retry=True)` is the option).")
 
 
-def retry(r, name="retry.json"):
+def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a retry rule", reading=RETRY_READING):
     """Stuck episodes and the retry rule (experiments/retry.py): greedy vs retry per run and actor."""
-    out = [f"### Stuck on a step that moves nothing, and a retry rule: `{r['command']}` (`results/{name}`)",
+    out = [f"### {title}: `{r['command']}` (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Each finished run's system on the pipeline's test episodes "
            "(50 per task), as the pipeline evaluates it (greedy: the argmax plan from the frame alone, so a step that moved "
            "nothing is planned again) and with `System(retry=True)`: a row whose last step moved nothing samples its words "
@@ -926,7 +934,7 @@ def retry(r, name="retry.json"):
     if gains:
         out += ["", "Retry minus greedy, paired per run: " + "; ".join(
             f"{a} {statistics.mean(g):+.3f}" + (f" +- {statistics.pstdev(g):.3f}" if len(g) > 1 else "")
-            + " (" + " / ".join(f"{x:+.3f}" for x in g) + ")" for a, g in gains.items()) + ". " + RETRY_READING]
+            + " (" + " / ".join(f"{x:+.3f}" for x in g) + ")" for a, g in gains.items()) + ". " + reading]
     return out
 
 
@@ -1196,6 +1204,8 @@ def report():
                section(retry, "retry.json"), section(step_errors, "step_errors.json"),
                section(lambda r: step_errors(r, "step_errors_pgen.json", "Each step again, with the policy trained on the "
                                              "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),
+               section(lambda r: retry(r, "retry_pgen.json", "The retry rule with the policy trained on the planner's "
+                                       "subgoals", RETRY_PGEN), "retry_pgen.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
                                           "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s1.json", "MaskGIT-style decoding at seed 1",
