@@ -953,10 +953,14 @@ STEP_ERRORS_READING = (
     "episodes' steps.")
 
 
-def step_errors(r, name="step_errors.json", title="What each step of a failed episode did", reading=STEP_ERRORS_READING):
+def step_errors(r, name="step_errors.json", title="What each step of a failed episode did", reading=STEP_ERRORS_READING,
+                groups=None):
     """What each closed-loop step of the learned policy did, beside what its words would have done
-    (experiments/step_errors.py): class shares of the failed episodes' steps per run, then per family over the runs."""
+    (experiments/step_errors.py): class shares of the failed episodes' steps per run, then per family pooled over
+    the runs of each group (`groups`: [(label, runs)], default one group of all)."""
     cls, runs = r["classes"], r["runs"]
+    groups = groups or [("", list(runs))]
+    label = ("system",) if len(groups) > 1 else ()
     cols = [*(f"words {c}" for c in cls["words"]), "words would raise", *(f"picked {c}" for c in cls["pick"]),
             *cls["outcome"]]
 
@@ -977,40 +981,45 @@ def step_errors(r, name="step_errors.json", title="What each step of a failed ep
     for run, v in runs.items():
         s = v["shares"]["failed"]["pooled"]
         out.append(row(run, f(v["sr_mean"]), s["steps"], *cells(s)))
-    out += ["", f"Per family, the failed episodes' steps pooled over the {len(runs)} runs; `stalled, words would raise`: of the "
-            "steps that did not raise progress, the share whose words would have (the policy's miss); `raised, words would "
-            "not`: of the steps that raised progress, the share whose words would not have (the image carried the move):", "",
-            header("family", "steps", *cols, "stalled, words would raise", "raised, words would not")]
-    for fam in (*FAMILIES, "pooled"):
-        counts = {}
-        for v in runs.values():
-            for k, n in v["failed"][fam].items():
-                counts[k] = counts.get(k, 0) + n
-        total = sum(counts.values())
-        def part(i, c, raised=None):   # the share of key field i == c, among the steps that raised progress or not
-            keep = {k: n for k, n in counts.items() if raised is None or k.endswith("|progress") == raised}
-            return sum(n for k, n in keep.items() if k.split("|")[i] == str(c)) / sum(keep.values())
-        out.append(row(fam, total, *(f(part(0, c)) for c in cls["words"]), f(part(1, 1)),
-                       *(f(part(2, c)) for c in cls["pick"]), *(f(part(3, c)) for c in cls["outcome"]),
-                       f(part(1, 1, raised=False)), f(part(1, 0, raised=True))))
-    blame = [(v["shares"]["failed"]["pooled"]) for v in runs.values()]
-    out += ["", "Of the failed episodes' steps that did not raise progress, the share whose words would have: "
-            + pm([b["stalled_told_well"] for b in blame]) + "; of those the policy picked the words' object "
-            + pm([b["stalled_told_well_pick"]["words_object"] for b in blame]) + ", nothing "
-            + pm([b["stalled_told_well_pick"]["nothing"] for b in blame]) + ". Of the steps that left progress where it "
-            "was, the policy had picked the words' object " + pm([b["neutral_pick"]["words_object"] for b in blame])
-            + ", another named object " + pm([b["neutral_pick"]["named_other"] for b in blame]) + ", an unnamed one "
-            + pm([b["neutral_pick"]["unnamed"] for b in blame]) + ". Of the steps that raised progress, the words would "
-            "not have in " + pm([b["raised_told_badly"] for b in blame]) + " (over runs)."]
+    out += ["", "Per family, the failed episodes' steps pooled over the runs" + (" of each system" if label else "")
+            + "; `stalled, words would raise`: of the steps that did not raise progress, the share whose words would have "
+            "(the policy's miss); `raised, words would not`: of the steps that raised progress, the share whose words "
+            "would not have (the image carried the move):", "",
+            header(*label, "family", "steps", *cols, "stalled, words would raise", "raised, words would not")]
+    for g, members in groups:
+        for fam in (*FAMILIES, "pooled"):
+            counts = {}
+            for run in members:
+                for k, n in runs[run]["failed"][fam].items():
+                    counts[k] = counts.get(k, 0) + n
+
+            def part(i, c, raised=None):   # the share of key field i == c, among the steps that raised progress or not
+                keep = {k: n for k, n in counts.items() if raised is None or k.endswith("|progress") == raised}
+                return sum(n for k, n in keep.items() if k.split("|")[i] == str(c)) / sum(keep.values())
+            out.append(row(*([g] if label else []), fam, sum(counts.values()), *(f(part(0, c)) for c in cls["words"]),
+                           f(part(1, 1)), *(f(part(2, c)) for c in cls["pick"]), *(f(part(3, c)) for c in cls["outcome"]),
+                           f(part(1, 1, raised=False)), f(part(1, 0, raised=True))))
+    for g, members in groups:
+        blame = [runs[run]["shares"]["failed"]["pooled"] for run in members]
+        out += ["", (f"{g}: o" if label else "O") + "f the failed episodes' steps that did not raise progress, the share "
+                "whose words would have: " + pm([b["stalled_told_well"] for b in blame]) + "; of those the policy picked "
+                "the words' object " + pm([b["stalled_told_well_pick"]["words_object"] for b in blame]) + ", nothing "
+                + pm([b["stalled_told_well_pick"]["nothing"] for b in blame]) + ". Of the steps that left progress where "
+                "it was, the policy had picked the words' object " + pm([b["neutral_pick"]["words_object"] for b in blame])
+                + ", another named object " + pm([b["neutral_pick"]["named_other"] for b in blame]) + ", an unnamed one "
+                + pm([b["neutral_pick"]["unnamed"] for b in blame]) + ". Of the steps that raised progress, the words "
+                "would not have in " + pm([b["raised_told_badly"] for b in blame]) + " (over runs)."]
     out += ["", "Where the words are exact (all episodes), the share of steps that raised progress in closed loop (the "
             "generated subgoal as the policy's goal), and replayed from the same state with the true next frame or its "
-            "tokenizer reconstruction as the goal; per family, pooled over the runs:", "",
-            header("family", "steps", "generated subgoal", "true next frame, tokenized", "true next frame")]
-    for fam in (*FAMILIES, "pooled"):
-        c = {k: sum(v["exact_words"][fam].get(k, 0) for v in runs.values())
-             for k in ("steps", "raised", "raised_recon_goal", "raised_true_goal")}
-        n = c["steps"]
-        out.append(row(fam, n, *(f(c[k] / n if n else None) for k in ("raised", "raised_recon_goal", "raised_true_goal"))))
+            "tokenizer reconstruction as the goal; per family, pooled over the runs" + (" of each system" if label else "")
+            + ":", "", header(*label, "family", "steps", "generated subgoal", "true next frame, tokenized", "true next frame")]
+    for g, members in groups:
+        for fam in (*FAMILIES, "pooled"):
+            c = {k: sum(runs[run]["exact_words"][fam].get(k, 0) for run in members)
+                 for k in ("steps", "raised", "raised_recon_goal", "raised_true_goal")}
+            n = c["steps"]
+            out.append(row(*([g] if label else []), fam, n,
+                           *(f(c[k] / n if n else None) for k in ("raised", "raised_recon_goal", "raised_true_goal"))))
     return out + ["", reading]
 
 
