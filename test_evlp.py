@@ -1016,7 +1016,9 @@ def test_failed_steps_split_into_moved_nothing_undone_and_progress():
 
 def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outcomes(monkeypatch):
     """evaluate's on_step hook: one call per step, with a copy of the env before it whose gain adds up to the episode's
-    progress; step_errors.py's classes on hand-made steps (the oracle's own step, a missing tile, an empty pick)."""
+    progress; step_errors.py's classes on hand-made steps (the oracle's own step, a missing tile, a covered block, a
+    target that cannot take the object, broken text; picks of the words' object, nothing, an object not named) and
+    its replay of a step with another goal, which leaves the env as it was."""
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from step_errors import pick_class, replay_with_goal, words_class
     class RandomActs(evlp.System):
@@ -1032,7 +1034,9 @@ def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outc
                   progress=False, on_step=on_step)
     assert len(seen) == sum(e.steps for e in final.values()) and len(final) == 6
     for (task, episode), e in final.items():
-        assert abs(sum(g for t, i, g in seen if (t, i) == (task, episode)) - e.progress()) < 1e-9
+        start = envs.BlockWorldEnv(task)
+        start.reset(seed=10001 + 2 * episode)   # evaluate's test seeds
+        assert abs(sum(g for t, i, g in seen if (t, i) == (task, episode)) - (e.progress() - start.progress())) < 1e-9
     env = envs.BlockWorldEnv("move-color-to-zone")
     env.reset(seed=1)
     text, pick, _ = env.oracle_step()
