@@ -848,6 +848,17 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
                 "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
                 "below: not by executing right words better. The default keeps App. E's true frames.")
+MASKGIT_GROUPS = [("one-pass, SFT only", [f"fig6_s{s}_sft" for s in range(3)]),
+                  ("MaskGIT 8 passes", [f"maskgit8_s{s}" for s in range(3)])]
+STEP_ERRORS_MASKGIT = (
+    "Reading: MaskGIT's lower SR (0.097 +- 0.025 vs 0.143 +- 0.014, the MaskGIT sections) is its subgoal images. Its "
+    "words are as good or better (closed-loop LA exact 0.211 / 0.204 / 0.230 vs 0.178 / 0.199 / 0.226; here more of its failed episodes' steps have exact words, "
+    "0.19 vs 0.15, and words that would raise progress, 0.33 vs 0.28), and the policy given the true next frame executes "
+    "both systems' exact words alike (0.84 / 0.86). With its own generated subgoal it raises progress at 0.35 of the "
+    "exact-word steps against the one-pass head's 0.60 (sort 0.29 vs 0.68, stacking 0.55 vs 0.73, matching 0.14 vs 0.26), "
+    "and its policy picks nothing in 0.32 of the failed episodes' steps (0.16). Closed-loop subgoal PSNR differs by only "
+    "0.5-0.8 dB (21.74 / 22.31 / 22.45 vs 22.53 / 22.91 / 22.92): the images the multi-step decoder draws are wrong where the policy looks, the block to "
+    "pick and where it goes, more than PSNR shows.")
 RETRY_PGEN = (
     "With the policy trained on its planner's subgoals 40-49% of the failed episodes' steps move nothing (the default "
     "policy: 16-23%, 'Stuck on a step that moves nothing' above), and the retry rule gains at every seed, +0.013 +- 0.001 "
@@ -1213,6 +1224,8 @@ def report():
                section(retry, "retry.json"), section(step_errors, "step_errors.json"),
                section(lambda r: step_errors(r, "step_errors_pgen.json", "Each step again, with the policy trained on the "
                                              "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),
+               section(lambda r: step_errors(r, "step_errors_maskgit.json", "Each step of the one-pass head's and MaskGIT's "
+                                             "systems", STEP_ERRORS_MASKGIT, MASKGIT_GROUPS), "step_errors_maskgit.json"),
                section(lambda r: retry(r, "retry_pgen.json", "The retry rule with the policy trained on the planner's "
                                        "subgoals", RETRY_PGEN), "retry_pgen.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
