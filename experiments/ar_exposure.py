@@ -43,8 +43,7 @@ def after_error(ids, b, rows):
 
 @torch.no_grad()
 def exposure(run, n=256):
-    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
-    _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
+    _, cfg, (tok, _, model, _) = evlp.load_run(run, until="planner")
     model.eval()
     _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
     b = evlp.heldout_batch(evlp.add_image_targets(V, tok, cfg), n)

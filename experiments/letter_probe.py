@@ -107,8 +107,7 @@ def main():
     ap.add_argument("--out", default="results/letter_probe.json")
     args = ap.parse_args()
     torch.manual_seed(0)
-    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", args.run, "metrics.json")))["config"])
-    _, (tok, sem, model, _) = evlp.pipeline(cfg, progress=False, until="semantic" if args.encoders_only or args.untrained else "planner")
+    _, cfg, (tok, sem, model, _) = evlp.load_run(args.run, until="semantic" if args.encoders_only or args.untrained else "planner")
     if args.untrained:   # is the letter lost by the adapter's shape, or by what SFT trains it to keep?
         model = evlp.EVLP(evlp.replace(cfg, d_model=args.width or cfg.d_model), tok, sem).eval()
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}

@@ -40,8 +40,7 @@ def regions(x_t, gen, x_next, x_t_gen=None):
 
 @torch.no_grad()
 def subgoal_regions(run, n=256):
-    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
-    _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
+    _, cfg, (tok, _, model, _) = evlp.load_run(run, until="planner")
     _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
     b = evlp.heldout_batch(V, n)
     _, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=cfg.plan_text, image=True)

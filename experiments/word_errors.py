@@ -44,8 +44,7 @@ def scene_parts(caption):
 
 
 def word_errors(run, n=1024, split="heldout"):
-    cfg = evlp.config_from_dict(json.load(open(os.path.join("runs", run, "metrics.json")))["config"])
-    _, (tok, _, model, _) = evlp.pipeline(cfg, progress=False, until="planner")   # loads the finished stages
+    _, cfg, (tok, _, model, _) = evlp.load_run(run, until="planner")
     T, V = envs.split_by_episode(envs.load_npz(os.path.join("runs", run, "demos.npz")))
     return {f"{split}_transitions": min(n, len(V["task"] if split == "heldout" else T["task"])),
             **plan_parts(model, T if split == "train" else V, n)}
