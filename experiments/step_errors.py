@@ -51,8 +51,8 @@ def words_class(env, text):
             return "unparsable", False
         return ("no_object" if str(err) == f"no {m['obj']} on the table" else
                 "covered" if str(err).startswith(f"the {m['obj']} is under") else "bad_target"), False
-    if g is None:   # "done": nothing moves
-        return ("wrong" if kind == "exact" else kind), False
+    if g is None:   # "done" (never the oracle's step, never valid while the task is unsolved): nothing moves
+        return kind, False
     gain = copy.deepcopy(env).step(np.array([*g[0], *g[1]], np.float32))[1]
     return kind, gain > 0
 
