@@ -1045,6 +1045,7 @@ def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outc
     obj = envs.ACTION_RE.match(text)["obj"]
     assert words_class(env, f"pick the {obj} and place it on the {obj}") == ("bad_target", False)
     assert words_class(env, "pick the red") == ("unparsable", False)
+    assert words_class(env, "done") == ("wrong", False)
     stack = envs.BlockWorldEnv("stack-all")
     stack.reset(seed=0)
     step = stack.oracle_step()
