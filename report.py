@@ -848,6 +848,14 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
                 "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
                 "below: not by executing right words better. The default keeps App. E's true frames.")
+BUDGET_GROUPS = [("RSFT 400 steps (default)", ["ablations_lr1e3_s0_A_full"]), ("RSFT 1,200 steps", ["rsft1200_s0"])]
+STEP_ERRORS_BUDGET = (
+    "Reading (seed 0 only: the other seeds' rsft1200 runs are not on this machine): 3x the last planner stage raises SR "
+    "0.125 -> 0.162 mostly through its words. Over all steps, exact words 0.172 -> 0.207 (stacking 0.41 -> 0.50, sort "
+    "0.26 -> 0.35, matching 0.17 -> 0.22, the letter families 0.02-0.07 both); with exact words the generated subgoal "
+    "raises progress about as often (0.590 -> 0.609; stacking 0.68 -> 0.75, matching 0.31 -> 0.23), and the policy given "
+    "the tokenized true frame 0.85 -> 0.86. The default run's rows equal its rows in results/step_errors.json exactly "
+    "(the study is deterministic).")
 MASKGIT_GROUPS = [("one-pass, SFT only", [f"fig6_s{s}_sft" for s in range(3)]),
                   ("MaskGIT 8 passes", [f"maskgit8_s{s}" for s in range(3)])]
 STEP_ERRORS_MASKGIT = (
@@ -1226,6 +1234,8 @@ def report():
                                              "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),
                section(lambda r: step_errors(r, "step_errors_maskgit.json", "Each step of the one-pass head's and MaskGIT's "
                                              "systems", STEP_ERRORS_MASKGIT, MASKGIT_GROUPS), "step_errors_maskgit.json"),
+               section(lambda r: step_errors(r, "step_errors_budget.json", "Each step after 3x the last planner stage",
+                                             STEP_ERRORS_BUDGET, BUDGET_GROUPS), "step_errors_budget.json"),
                section(lambda r: retry(r, "retry_pgen.json", "The retry rule with the policy trained on the planner's "
                                        "subgoals", RETRY_PGEN), "retry_pgen.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
