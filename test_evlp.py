@@ -1143,6 +1143,16 @@ def test_quick_pipeline_runs_every_stage_and_resumes(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match="sem_warmup"):   # stages trained otherwise must not load as if they matched
         evlp.pipeline(evlp.replace(cfg, dagger_rounds=2, sem_warmup=0.5), progress=False)
     assert {p.name: p.stat().st_mtime_ns for p in (tmp_path / "runs" / "t").iterdir()} == before   # nothing touched
+    # --policy_goal generated from the same planner (copied stages): only the policy stage trains, on generated goals
+    os.makedirs("runs/g")
+    for f in ("demos.npz", "tokenizer.pt", "semantic.pt", "planner_pretrain.pt", "planner_sft.pt", "planner_rsft.pt"):
+        shutil.copy(f"runs/t/{f}", f"runs/g/{f}")
+    gen, _ = evlp.pipeline(evlp.replace(cfg, name="g", dagger_rounds=0, policy_goal="generated"), progress=False,
+                           until="policy")
+    assert set(gen["seconds"]) == {"tokenize", "subgoals", "policy_multimodal"}
+    own = torch.load("runs/t/policy_multimodal.pt", weights_only=True)["state"]["policy"]
+    other = torch.load("runs/g/policy_multimodal.pt", weights_only=True)["state"]["policy"]
+    assert not torch.equal(own["out.weight"], other["out.weight"])   # the same init and batches, other goals
 
 
 def test_heldout_metrics_spread_over_every_task_not_the_first_rows():
