@@ -1522,8 +1522,8 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
     Runs all episodes of a task as one batch. Ungroundable text counts as a failed step and goes on.
     `record` (a dict of lists with envs.collect's keys) receives, for every state the system reaches, the
     oracle's step from it and the frame that step would give (DAgger's relabelling; use train seeds).
-    `on_step(task, episode, env_before, env_after, text, action, gain)` sees every step (a copy of the env before it;
-    text None without words, action None for a failed step)."""
+    `on_step(task, episode, env_before, env_after, text, action, gain, moved)` sees every step (a copy of the env
+    before it; text None without words, action None for a failed step; moved: the frame changed)."""
     tasks = list(envs.TASKS) if tasks is None else tasks
     per_task = {}
     for task in tqdm(tasks, desc=f"eval {system.name}", disable=not progress, leave=False):
@@ -1565,7 +1565,7 @@ def evaluate(system, tasks=None, episodes=20, seed=10001, progress=True, record=
                     obs[i] = o["image"]
                 still[i] = np.array_equal(prev, obs[i])
                 if on_step is not None:
-                    on_step(task, i, before, e, texts[n] if texts is not None else None, a, gain)
+                    on_step(task, i, before, e, texts[n] if texts is not None else None, a, gain, not still[i])
                 outcome[i] += [still[i], gain < 0, gain > 0]
                 if subgoals is not None:
                     stats["psnr"].append(float(psnr(subgoals[n], obs[i])[0]))

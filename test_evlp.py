@@ -1026,8 +1026,9 @@ def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outc
             rng = np.random.default_rng(int(frames.sum()) % 1000)
             return None, None, rng.random((len(frames), 2)), rng.random((len(frames), 2))
     seen, final = [], {}
-    def on_step(task, episode, before, after, text, action, gain):
+    def on_step(task, episode, before, after, text, action, gain, moved):
         assert before is not after and before.steps + 1 == after.steps and text is None
+        assert moved == (not np.array_equal(before.render(), after.render()))
         seen.append((task, episode, gain))
         final[task, episode] = after
     evlp.evaluate(RandomActs("random", tiny_cfg()), tasks=["stack-all", "move-color-to-zone"], episodes=3,

@@ -89,8 +89,7 @@ def trace(run, tasks=None, episodes=None):
     _, cfg, (tok, _, planner, pol) = evlp.load_run(run)
     rows = []
 
-    def on_step(task, episode, before, after, text, action, gain):
-        moved = not np.array_equal(before.render(), after.render())
+    def on_step(task, episode, before, after, text, action, gain, moved):
         outcome = "noop" if not moved else "undo" if gain < 0 else "progress" if gain > 0 else "neutral"
         words, words_gain = words_class(before, text)
         true_goal = true_goal_steps(before, pol, tok, text) if words == "exact" else None
