@@ -117,7 +117,8 @@ class Config:
     goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
     policy_coords: bool = False     # not in the paper: x, y coordinate input channels (CoordConv) for words naming places
     policy_goal: str = "true"       # goal images the policy trains on: "true" next frames (App. E) | "generated" (not in
-                                    # the paper): the trained planner's greedy subgoal for the demo's own words
+                                    # the paper): the trained planner's greedy subgoal for the demo's own words | "mixed":
+                                    # a seeded coin per training row picks one of the two
     # DAgger (Ross et al. 2011; not in the paper): the oracle relabels the states the system itself reaches
     dagger_rounds: int = 0          # rounds after the policy stage: roll out, relabel, fine-tune planner + policy
     dagger_episodes: int = 50       # rollouts per task per round on train seeds (0 = the same fine-tuning, no new data)
@@ -126,14 +127,15 @@ class Config:
     eval_episodes: int = 50         # closed-loop test episodes per task (odd seeds from 10001)
 
     CHOICES = {"reward": ("dynamic", "dynamic_decoded", "compress", "incompress"),
-               "policy": ("language", "image", "multimodal", "instruction"), "policy_goal": ("true", "generated")}
+               "policy": ("language", "image", "multimodal", "instruction"), "policy_goal": ("true", "generated", "mixed")}
 
     def __post_init__(self):   # a misspelt choice fails here, before any stage trains (SPEC section 6)
         for name, ok in self.CHOICES.items():
             if getattr(self, name) not in ok:
                 raise ValueError(f"{name} must be one of {', '.join(ok)}; got {getattr(self, name)!r}")
-        if self.policy_goal == "generated" and (self.ar or self.maskgit_steps):
-            raise ValueError("policy_goal='generated' reads the one-pass head's teacher-forced subgoals, not AR / MaskGIT's")
+        if self.policy_goal != "true" and (self.ar or self.maskgit_steps):
+            raise ValueError(f"policy_goal={self.policy_goal!r} reads the one-pass head's teacher-forced subgoals, "
+                             "not AR / MaskGIT's")
 
     @property
     def grid(self):                 # tokenizer token grid side
@@ -1437,14 +1439,19 @@ def planner_metrics(model, tok, V, cfg, reward=True):
 @torch.no_grad()
 def generated_goals(model, tok, D, cfg, batch=64):
     """The planner's greedy subgoal image for each transition, given its instruction, x_t and the demo's own words
-    (teacher-forced, one pass): what the policy is shown in closed loop, where the words are right. (n, 3, S, S)."""
+    (teacher-forced, one pass): what the policy is shown in closed loop, where the words are right. (n, 3, S, S).
+    Under policy_goal="mixed" a seeded coin per row keeps its true next frame instead."""
     out = []
     for i in tqdm(range(0, len(D["x_t"]), batch), desc="subgoals", leave=False):
         b = batch_of(D, slice(i, i + batch), cfg.device)
         _, img = model([b["x_t"]], _task(len(b["x_t"]), "<plan>", cfg.device), b["instr"],
                        b["act_in"] if cfg.plan_text else None)
         out.append(tok.decode(targets_to_ids(img.argmax(-1), cfg)).cpu())
-    return torch.cat(out)
+    goals = torch.cat(out)
+    if cfg.policy_goal == "mixed":   # its own generator: the policy's init and batches stay those of "generated"
+        coin = torch.rand(len(goals), generator=torch.Generator().manual_seed(cfg.seed + 8)) < 0.5
+        goals = torch.where(coin[:, None, None, None], goals, D["x_next"])
+    return goals
 
 
 def train_policy(cfg, mode, D, pol=None, steps=None, probe=None):
@@ -1691,7 +1698,7 @@ def pipeline(cfg, progress=True, until=None):
 
     mode = cfg.policy if cfg.plan_text or cfg.policy in ("image", "instruction") else "image"
     seen = D   # the policy's training rows, with the planner's subgoals where it trains on them
-    if cfg.policy_goal == "generated" and mode in ("image", "multimodal") and not os.path.exists(
+    if cfg.policy_goal != "true" and mode in ("image", "multimodal") and not os.path.exists(
             os.path.join(run, f"policy_{mode}.pt")):
         seen = {**D, "goal": timed("subgoals", lambda: generated_goals(model, tok, D, cfg))}
     pol = Policy(cfg, mode).to(cfg.device)

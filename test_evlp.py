@@ -904,6 +904,12 @@ def test_generated_goals_are_the_planners_teacher_forced_subgoals_and_the_policy
     pol = evlp.Policy(cfg, "image")
     assert evlp.policy_loss(pol, {**b, "goal": goals[:3]}) != evlp.policy_loss(pol, b)
     assert evlp.policy_loss(pol, {**b, "goal": b["x_next"]}) == evlp.policy_loss(pol, b)
+    # "mixed": each row keeps the generated subgoal or its true next frame, by a coin of its own seed
+    mixed = evlp.generated_goals(model, tok, D, evlp.replace(cfg, policy_goal="mixed"), batch=5)
+    is_gen = (mixed == goals).flatten(1).all(1)
+    is_true = (mixed == D["x_next"]).flatten(1).all(1)
+    assert (is_gen | is_true).all() and 0.2 < is_gen.float().mean() < 0.8 and (~is_gen & is_true).any()
+    assert torch.equal(mixed, evlp.generated_goals(model, tok, D, evlp.replace(cfg, policy_goal="mixed"), batch=5))
 
 
 def test_policy_training_logs_its_heldout_probe_nine_times_along_the_schedule(parts):
@@ -922,8 +928,9 @@ def test_a_misspelt_choice_fails_before_any_stage_trains(tmp_path, monkeypatch):
             evlp.Config(**{field: bad})
         with pytest.raises(SystemExit, match=f"{field} must be one of"):
             evlp.main([f"--{field}", bad, "--name", "never"])
-    with pytest.raises(ValueError, match="one-pass"):
-        evlp.Config(policy_goal="generated", ar=True)
+    for goal in ("generated", "mixed"):
+        with pytest.raises(ValueError, match="one-pass"):
+            evlp.Config(policy_goal=goal, ar=True)
     assert not os.path.exists("runs")   # nothing was written
 
 
