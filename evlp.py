@@ -956,11 +956,16 @@ class Policy(nn.Module):
         return torch.exp(-d / (2 * sigma ** 2))[:, None]
 
     @torch.no_grad()
-    def act(self, img, goal, text):
-        """Greedy pick then place (table coordinates, (B, 2) each)."""
+    def act(self, img, goal, text, resample=None):
+        """Greedy pick then place (table coordinates, (B, 2) each). resample (B,) bool: rows that sample their pick
+        from the pick heatmap's softmax instead (System's retry_pick); the place stays the argmax given the pick."""
         S = img.shape[-1]
         zero = torch.zeros(img.shape[0], 1, S, S, device=img.device)
-        pick = _pixel_to_xy(self(img, goal, text, zero).argmax(-1), S)
+        logits = self(img, goal, text, zero)                                          # (B, S*S)
+        idx = logits.argmax(-1)
+        if resample is not None:
+            idx = torch.where(resample, torch.distributions.Categorical(logits=logits).sample(), idx)
+        pick = _pixel_to_xy(idx, S)
         place = _pixel_to_xy(self(img, goal, text, self.heatmap(pick, S)).argmax(-1), S)
         return pick, place
 
@@ -1481,18 +1486,20 @@ class System:
     """A planner (or none) plus an actor; `act` is all the evaluation loop sees of it.
     actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor).
     retry (not in the paper): where the last step moved nothing, the planner samples its plan instead of repeating
-    the argmax, which sees the same frame and would give the same plan again."""
+    the argmax, which sees the same frame and would give the same plan again. retry_pick (not in the paper): there
+    the learned policy samples its pick from its heatmap instead (with retry too: both)."""
 
-    def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False):
+    def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False,
+                 retry_pick=False):
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
-        self.text, self.image, self.retry, self.calls = text, image, retry, 0
+        self.text, self.image, self.retry, self.retry_pick, self.calls = text, image, retry, retry_pick, 0
 
     @torch.no_grad()
     def act(self, frames, instructions, still=None):
         """frames (B, S, S, 3) uint8, instructions list[str], still (B,) bool (the last step moved nothing) ->
         texts or None, subgoals (B,S,S,3) or None, pick/place (B, 2) arrays or None (the oracle actor grounds
         the texts itself)."""
-        if not (self.retry and still is not None and still.any()):
+        if not ((self.retry or self.retry_pick) and still is not None and still.any()):
             return self._act(frames, instructions)
         self.calls += 1
         with torch.random.fork_rng(devices=[]):   # retry's samples: the same for a rerun, the caller's RNG untouched
@@ -1506,7 +1513,8 @@ class System:
         texts = subgoals = act = None
         goal_img, words = x, instr
         if self.planner is not None:
-            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image, resample=resample)
+            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image,
+                                         resample=resample if self.retry else None)
             if act is not None:
                 texts = [VOCAB.decode(a) for a in act.tolist()]
                 words = act
@@ -1517,7 +1525,8 @@ class System:
             return texts, subgoals, None, None
         if self.actor.mode in ("language", "multimodal") and act is None:
             raise ValueError(f"{self.actor.mode} policy needs a planner that writes actions")
-        pick, place = self.actor.act(x, goal_img, words if self.actor.mode != "instruction" else instr)
+        pick, place = self.actor.act(x, goal_img, words if self.actor.mode != "instruction" else instr,
+                                     resample if self.retry_pick else None)
         return texts, subgoals, pick.cpu().numpy(), place.cpu().numpy()
 
 

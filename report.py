@@ -927,6 +927,9 @@ RETRY_READING = ("With the learned multimodal policy, what fails is not being st
                  "states none; `System(retry=True)` is the option).")
 
 
+RETRY_RULES = ("greedy", "retry", "pick", "both")   # experiments/retry.py's rules, greedy first
+
+
 def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a retry rule", reading=RETRY_READING):
     """Stuck episodes and the retry rule (experiments/retry.py): greedy vs retry per run and actor."""
     out = [f"### {title}: `{r['command']}` (`results/{name}`)",
@@ -941,19 +944,20 @@ def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a
     gains = {}
     for run, v in r["runs"].items():
         for actor in ("policy", "oracle"):
-            for rule in ("greedy", "retry"):
+            for rule in RETRY_RULES:
                 e = v.get(f"{actor}_{rule}")
                 if e:
                     out.append(row(run, actor, rule, *(f(e["sr_family"][x], 2) for x in FAMILIES), f(e["sr_mean"]),
                                    f(e.get("exact")), *(f(e.get(k)) for k in ("noop_failed", "undo_failed", "progress_failed")),
                                    f(v.get("pipeline_sr")) if rule == "greedy"
                                    and actor == "policy" else ""))
-            if f"{actor}_retry" in v and f"{actor}_greedy" in v:
-                gains.setdefault(actor, []).append(v[f"{actor}_retry"]["sr_mean"] - v[f"{actor}_greedy"]["sr_mean"])
+            for rule in RETRY_RULES[1:]:
+                if f"{actor}_{rule}" in v and f"{actor}_greedy" in v:
+                    gains.setdefault((actor, rule), []).append(v[f"{actor}_{rule}"]["sr_mean"] - v[f"{actor}_greedy"]["sr_mean"])
     if gains:
-        out += ["", "Retry minus greedy, paired per run: " + "; ".join(
-            f"{a} {statistics.mean(g):+.3f}" + (f" +- {statistics.pstdev(g):.3f}" if len(g) > 1 else "")
-            + " (" + " / ".join(f"{x:+.3f}" for x in g) + ")" for a, g in gains.items()) + ". " + reading]
+        out += ["", "Each rule minus greedy, paired per run: " + "; ".join(
+            f"{a} {rule} {statistics.mean(g):+.3f}" + (f" +- {statistics.pstdev(g):.3f}" if len(g) > 1 else "")
+            + " (" + " / ".join(f"{x:+.3f}" for x in g) + ")" for (a, rule), g in gains.items()) + ". " + reading]
     return out
 
 

@@ -1077,7 +1077,8 @@ def test_on_step_sees_every_step_and_step_errors_classifies_words_picks_and_outc
 
 def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     """plan(resample=...): rows marked sample their words (without words: their image), the rest stay greedy;
-    System(retry=True) samples reproducibly and, told nothing stuck, acts as the greedy system."""
+    System(retry=True) samples reproducibly and, told nothing stuck, acts as the greedy system; System(retry_pick=True)
+    samples the stuck rows' picks instead."""
     cfg, D, tok, sem = parts
     torch.manual_seed(0)
     model = evlp.EVLP(cfg, tok, sem).eval()
@@ -1098,6 +1099,12 @@ def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     assert runs[3][0] == runs[0][0] and [t for t, s in zip(runs[1][0], still) if not s] == \
         [t for t, s in zip(runs[0][0], still) if not s]
     assert [t for t, s in zip(runs[1][0], still) if s] != [t for t, s in zip(runs[0][0], still) if s]
+    # retry_pick: the words stay greedy; the stuck rows sample their pick from the policy's heatmap, reproducibly
+    picky = [evlp.System("r", cfg, tok, model, pol, retry_pick=True).act(frames, instr, still) for _ in range(2)]
+    assert picky[0][0] == runs[0][0] and np.array_equal(picky[0][2], picky[1][2])
+    moved = (picky[0][2] != runs[0][2]).any(1)
+    assert not moved[~still].any() and moved[still].all()
+    assert np.array_equal(picky[0][3][~still], runs[0][3][~still])
 
 
 def test_dagger_record_relabels_reached_states_with_the_oracle_step_and_its_frame():

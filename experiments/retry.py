@@ -1,13 +1,15 @@
-"""python experiments/retry.py --runs a,b [--actors policy,oracle] [--out FILE]: how often a failed closed-loop
-episode is stuck, and what a retry rule does about it (not in the paper).
+"""python experiments/retry.py --runs a,b [--actors policy,oracle] [--rules greedy,retry,pick,both] [--out FILE]: how
+often a failed closed-loop episode is stuck, and what a retry rule does about it (not in the paper).
 
 A greedy planner that sees the frame it saw before plans the same step again: when that step moved nothing (a
 place the policy misses, a tile that is not on the table) the episode repeats it until max_steps. For each
 finished run this evaluates, on the pipeline's test episodes, the system as the pipeline does (greedy) and with
 `System(retry=True)`: a row whose last step moved nothing samples its words from the planner (a visual planner:
-its subgoal image) instead of taking the argmax. Both report where the failed episodes' steps went (evaluate's
-`noop_failed`, `undo_failed`, `progress_failed`: moved nothing, lowered the task's progress, raised it; the rest
-moved something and left progress where it was). Writes results/retry.json (resumable per run and actor).
+its subgoal image) instead of taking the argmax; `pick` (`System(retry_pick=True)`, learned policies only): such a
+row's policy samples its pick from its pick heatmap instead; `both`: the two at once. Each rule reports where the
+failed episodes' steps went (evaluate's `noop_failed`, `undo_failed`, `progress_failed`: moved nothing, lowered the
+task's progress, raised it; the rest moved something and left progress where it was). Writes results/retry.json
+(resumable per run, actor and rule).
 """
 import argparse
 import json
@@ -24,20 +26,25 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
     ap.add_argument("--actors", default="policy", help="policy (the run's learned policy) and / or oracle")
+    ap.add_argument("--rules", default="greedy,retry", help="greedy, retry (the plan), pick (the policy's pick), both")
     ap.add_argument("--out", default="results/retry.json")
     args = ap.parse_args()
+    unknown = set(args.rules.split(",")) - {"greedy", "retry", "pick", "both"}
+    if unknown:
+        ap.error(f"unknown --rules {sorted(unknown)}: choose from greedy, retry, pick, both")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     res.update(command="python " + " ".join(sys.argv), machine=evlp.machine())
     for run in args.runs.split(","):
         m, cfg, (tok, _, planner, pol) = evlp.load_run(run)
         for actor in args.actors.split(","):
-            for retry in (False, True):
-                key = f"{actor}_{'retry' if retry else 'greedy'}"
-                if key in res["runs"].get(run, {}):
+            for rule in args.rules.split(","):
+                key = f"{actor}_{rule}"
+                if key in res["runs"].get(run, {}) or (actor == "oracle" and rule in ("pick", "both")):
                     continue
                 system = evlp.System(run, cfg, tok, planner, "oracle" if actor == "oracle" else pol,
                                      text=cfg.plan_text if actor == "policy" else True,
-                                     image=cfg.generate if actor == "policy" else False, retry=retry)
+                                     image=cfg.generate if actor == "policy" else False,
+                                     retry=rule in ("retry", "both"), retry_pick=rule in ("pick", "both"))
                 ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
                 res["runs"].setdefault(run, {})[key] = {k: ev[k] for k in KEEP if k in ev}
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f}; failed episodes' steps: moved nothing "
