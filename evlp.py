@@ -1494,6 +1494,12 @@ class System:
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
         self.text, self.image, self.retry, self.retry_pick, self.calls = text, image, retry, retry_pick, 0
 
+    @classmethod
+    def of_run(cls, cfg, tok, planner, policy, **options):
+        """The system the pipeline evaluates for a run's models (the end-to-end baseline: its policy alone)."""
+        return cls(cfg.name, cfg, tok, planner if policy.mode != "instruction" else None, policy,
+                   text=cfg.plan_text, image=cfg.generate, **options)
+
     @torch.no_grad()
     def act(self, frames, instructions, still=None):
         """frames (B, S, S, 3) uint8, instructions list[str], still (B,) bool (the last step moved nothing) ->
@@ -1717,8 +1723,7 @@ def pipeline(cfg, progress=True, until=None):
     if until == "policy":
         return metrics, (tok, sem, model, pol)
 
-    system = System(cfg.name, cfg, tok, model if mode != "instruction" else None, pol,
-                    text=cfg.plan_text, image=cfg.generate)
+    system = System.of_run(cfg, tok, model, pol)
     for r in range(cfg.dagger_rounds):   # DAgger: train on demos + the oracle's steps from the system's own states
         path = os.path.join(run, f"dagger{r}.npz")
         if rank == 0 and not os.path.exists(path):

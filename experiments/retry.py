@@ -41,10 +41,9 @@ def main():
                 key = f"{actor}_{rule}"
                 if key in res["runs"].get(run, {}) or (actor == "oracle" and rule in ("pick", "both")):
                     continue
-                system = evlp.System(run, cfg, tok, planner, "oracle" if actor == "oracle" else pol,
-                                     text=cfg.plan_text if actor == "policy" else True,
-                                     image=cfg.generate if actor == "policy" else False,
-                                     retry=rule in ("retry", "both"), retry_pick=rule in ("pick", "both"))
+                options = {"retry": rule in ("retry", "both"), "retry_pick": rule in ("pick", "both")}
+                system = (evlp.System.of_run(cfg, tok, planner, pol, **options) if actor == "policy" else
+                          evlp.System(run, cfg, tok, planner, "oracle", text=True, image=False, **options))
                 ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
                 res["runs"].setdefault(run, {})[key] = {k: ev[k] for k in KEEP if k in ev}
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f}; failed episodes' steps: moved nothing "

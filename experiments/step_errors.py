@@ -97,7 +97,7 @@ def trace(run, tasks=None, episodes=None):
                      "pick": pick_class(before, text, action), "outcome": outcome, "true_goal": true_goal,
                      "success": after.is_success()})
 
-    system = evlp.System(run, cfg, tok, planner, pol, text=cfg.plan_text, image=cfg.generate)
+    system = evlp.System.of_run(cfg, tok, planner, pol)
     ev = evlp.evaluate(system, tasks, episodes or cfg.eval_episodes, on_step=on_step)
     return ev, rows
 
