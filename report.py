@@ -848,6 +848,18 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
                 "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
                 "below: not by executing right words better. The default keeps App. E's true frames.")
+PMIX_PAIRS = (("lr1e3_amd25", "pmix_s0"), ("lr1e3_s1_amd26", "pmix_s1"), ("lr1e3_s2_amd26", "pmix_s2"))
+PMIX_SEEDS = ("Not in the paper. As the section above, with `--policy_goal mixed`: `python evlp.py --name pmix_sS --seed S "
+              "--policy_goal mixed` for S = 0, 1, 2 (session 42), from the same copied stages, so only the policy differs: "
+              "a coin per training row (its own seeded generator, so the policy's initialization and batches stay those of "
+              "pgen_sS) gives it the planner's subgoal or the true next frame, half and half; goal dropout on top as always. ")
+PMIX_READING = ("Reading: SR rises at every seed against the default, +0.013 +- 0.004 (0.125 / 0.149 / 0.161 -> 0.133 / "
+                "0.161 / 0.179), and against the policy trained on subgoals alone (0.132 / 0.153 / 0.173, the section "
+                "above) by +0.001 / +0.008 / +0.006, while its held-out accuracy given true frames stays near the "
+                "default's (pick 0.963-0.984, place 0.949-0.967, against 0.908-0.943 / 0.871-0.912 on subgoals alone). "
+                "The gains are in stacking and matching; the letter families stay where they were. Three seeds, each "
+                "gain about one binomial standard error (~0.012): suggestive, not settled. The default keeps App. E's "
+                "true frames.")
 BUDGET_GROUPS = [("RSFT 400 steps (default)", ["ablations_lr1e3_s0_A_full"]), ("RSFT 1,200 steps", ["rsft1200_s0"])]
 STEP_ERRORS_BUDGET = (
     "Reading (seed 0 only: the other seeds' rsft1200 runs are not on this machine): 3x the last planner stage raises SR "
@@ -886,9 +898,10 @@ STEP_ERRORS_PGEN = (
     "disagree with their labels, the policy leaves the table alone more often where it is unsure.")
 
 
-def paired_seeds(title, pairs, field, intro, before=0.0):
+def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
     """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished);
-    `before`: the field's value in runs saved before it existed (its default then)."""
+    `before`: the field's value in runs saved before it existed (its default then); `policy`: also the policy's
+    held-out pick / place accuracy (given the true next frame)."""
     pairs = [(load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json"), a, b) for a, b in pairs]
     pairs = [p for p in pairs if p[0] is not None and p[1] is not None]
     if len(pairs) < 2:
@@ -897,14 +910,16 @@ def paired_seeds(title, pairs, field, intro, before=0.0):
     words = {2: "two", 3: "three"}.get(len(pairs), str(len(pairs)))
     out = [f"### {title}, {words} seeds (`results/pipeline_{{{','.join(names)}}}.json`)", intro, "",
            header("run", "seed", field, "tokenizer PSNR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid",
-                  "closed-loop SR", *FAMILIES)]
+                  *(["policy pick / place"] if policy else []), "closed-loop SR", *FAMILIES)]
     by_value = {}
     for r in (r for p in pairs for r in p[:2]):
         c, st, ev = {field: before, **r["config"]}, r["stages"], r["eval"]
         by_value.setdefault(c[field], []).append(ev["sr_mean"])
         out.append(row(c["name"], c["seed"], c[field], f(st["tokenizer"]["psnr"], 2),
                        f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
-                       f(st["planner_rsft"]["subgoal_psnr"], 2), f(ev["valid"]), f(ev["sr_mean"]),
+                       f(st["planner_rsft"]["subgoal_psnr"], 2), f(ev["valid"]),
+                       *([f"{f(st['policy_multimodal']['pick_acc'])} / {f(st['policy_multimodal']['place_acc'])}"]
+                         if policy else []), f(ev["sr_mean"]),
                        *(f(ev["sr_family"][x], 2) for x in FAMILIES)))
     gain = [b["eval"]["sr_mean"] - a["eval"]["sr_mean"] for a, b, *_ in pairs]
     (v0, sr0), (v1, sr1) = by_value.items()
@@ -932,7 +947,8 @@ RETRY_RULES = ("greedy", "retry", "pick", "both")   # experiments/retry.py's rul
 
 def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a retry rule", reading=RETRY_READING):
     """Stuck episodes and the retry rule (experiments/retry.py): greedy vs retry per run and actor."""
-    out = [f"### {title}: `{r['command']}` (`results/{name}`)",
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    out = [f"### {title}: {commands} (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Each finished run's system on the pipeline's test episodes "
            "(50 per task), as the pipeline evaluates it (greedy: the argmax plan from the frame alone, so a step that moved "
            "nothing is planned again) and with `System(retry=True)`: a row whose last step moved nothing samples its words "
@@ -1232,7 +1248,9 @@ def report():
                paired_seeds("The semantic stand-in that names each object", REG_PAIRS, "sem_region_weight", REG_SEEDS),
                section(oracle_actor, "oracle_actor_regsem.json"),
                paired_seeds("The policy trained on the planner's subgoals", PGEN_PAIRS, "policy_goal",
-                            PGEN_SEEDS + PGEN_READING, before="true"),
+                            PGEN_SEEDS + PGEN_READING, before="true", policy=True),
+               paired_seeds("The policy trained on a mix of true frames and its planner's subgoals", PMIX_PAIRS,
+                            "policy_goal", PMIX_SEEDS + PMIX_READING, before="true", policy=True),
                section(retry, "retry.json"), section(step_errors, "step_errors.json"),
                section(lambda r: step_errors(r, "step_errors_pgen.json", "Each step again, with the policy trained on the "
                                              "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),

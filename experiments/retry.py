@@ -33,7 +33,9 @@ def main():
     if unknown:
         ap.error(f"unknown --rules {sorted(unknown)}: choose from greedy, retry, pick, both")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
-    res.update(command="python " + " ".join(sys.argv), machine=evlp.machine())
+    command = "python " + " ".join(sys.argv)
+    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added rows
+    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine())
     for run in args.runs.split(","):
         m, cfg, (tok, _, planner, pol) = evlp.load_run(run)
         for actor in args.actors.split(","):
