@@ -952,7 +952,9 @@ def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a
            f"Measured on {machine(r)}. Not in the paper. Each finished run's system on the pipeline's test episodes "
            "(50 per task), as the pipeline evaluates it (greedy: the argmax plan from the frame alone, so a step that moved "
            "nothing is planned again) and with `System(retry=True)`: a row whose last step moved nothing samples its words "
-           "from the planner (temperature 1; the subgoal image follows them). The failed episodes' steps: the share that "
+           "from the planner (temperature 1; the subgoal image follows them). Where a run has them (session 42): `pick`, "
+           "`System(retry_pick=True)`: such a row's learned policy samples its pick from its pick heatmap's softmax (the "
+           "place is its argmax given that pick; the words stay greedy); `both`: the two at once. The failed episodes' steps: the share that "
            "moved nothing (`noop`), lowered the task's progress (`undo`), raised it (`progress`); the rest moved something "
            "and left progress where it was (`-`: measured before evaluate counted it). The greedy rows reproduce the "
            "pipeline's own SR (`pipeline SR`).", "",
