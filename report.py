@@ -886,7 +886,18 @@ RETRY_PGEN = (
     "where the image shows it no move it can make, and the planner then samples other words. Together 0.144 / 0.167 / "
     "0.185 (0.166 +- 0.017) against the default's 0.125 / 0.149 / 0.161, paired +0.020 +- 0.003, as much as 3x the last "
     "planner stage gives (rsft1200, 0.166 +- 0.008) for 91-101 s of subgoal generation; the letter families stay at "
-    "0.00-0.12. Neither is in the paper, and the default keeps both off.")
+    "0.00-0.12. Sampling the policy's pick on such a step instead (`pick`, session 42) gains as much as sampling the "
+    "words, +0.014 +- 0.006, and the two rules together +0.020 +- 0.000, the same at every seed: with both rules this "
+    "system reaches 0.153 / 0.174 / 0.193 (0.173 +- 0.016), paired +0.028 +- 0.003 over the default (the default policy "
+    "with both rules: +0.006 +- 0.001). None of this is in the paper, and the default keeps it all off.")
+RETRY_PMIX = (
+    "The policy trained on half true frames, half subgoals (the mixed-goal section above) also leaves the table alone "
+    "where unsure (0.31-0.39 of the failed episodes' steps move nothing, against 0.16-0.23 for the default policy and "
+    "0.40-0.49 on subgoals alone), and the rules gain less than with the subgoal-only policy: both together +0.011 +- "
+    "0.003 (0.147 / 0.169 / 0.189, 0.168 +- 0.017), against +0.020 there. Paired over the default's greedy SR the "
+    "mixed-goal policy with both rules gains +0.023 +- 0.004 and the subgoal-only one +0.028 +- 0.003: the subgoal-only "
+    "policy's extra no-ops are worth more to the rules than the mixed policy's better single-step accuracy is to greedy "
+    "execution. Three seeds; the differences between these options are each within about one binomial standard error.")
 STEP_ERRORS_PGEN = (
     "Reading, against the section above (the same planners, words and episodes up to where the policies differ): the gain "
     "is not the one intended. Where the words are exact, the policy trained on its planner's subgoals raises progress at "
@@ -938,8 +949,10 @@ RETRY_READING = ("With the learned multimodal policy, what fails is not being st
                  "planned again from the same frame), and there the retry gains **+0.032 +- 0.013** (0.112 / 0.120 / 0.151 "
                  "-> 0.135 / 0.142 / 0.202), in the block families; the letter families stay at 0.00-0.01. So the greedy "
                  "planner's words lose episodes by repeating an unexecutable plan, and the learned policy, which follows the "
-                 "subgoal image, does not suffer from it. The pipeline and the tables keep the greedy rule (the paper "
-                 "states none; `System(retry=True)` is the option).")
+                 "subgoal image, does not suffer from it. Sampling the policy's pick instead (`pick`, session 42) cuts the "
+                 "steps that move nothing about as much (0.227 / 0.172 / 0.161 -> 0.184 / 0.143 / 0.131) and moves SR by "
+                 "+0.003 +- 0.002; both rules together +0.006 +- 0.001 (0.131 / 0.154 / 0.169). The pipeline and the tables "
+                 "keep the greedy rule (the paper states none; `System(retry=True)` and `retry_pick=True` are the options).")
 
 
 RETRY_RULES = ("greedy", "retry", "pick", "both")   # experiments/retry.py's rules, greedy first
@@ -1262,6 +1275,8 @@ def report():
                                              STEP_ERRORS_BUDGET, BUDGET_GROUPS), "step_errors_budget.json"),
                section(lambda r: retry(r, "retry_pgen.json", "The retry rule with the policy trained on the planner's "
                                        "subgoals", RETRY_PGEN), "retry_pgen.json"),
+               section(lambda r: retry(r, "retry_pmix.json", "The retry rules with the policy trained on a mix of true "
+                                       "frames and subgoals", RETRY_PMIX), "retry_pmix.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s0.json", "MaskGIT-style decoding, the multi-step reference, "
                                           "trained", PIPELINE_MASKGIT), "pipeline_maskgit8_s0.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s1.json", "MaskGIT-style decoding at seed 1",
