@@ -898,6 +898,14 @@ RETRY_PMIX = (
     "mixed-goal policy with both rules gains +0.023 +- 0.004 and the subgoal-only one +0.028 +- 0.003: the subgoal-only "
     "policy's extra no-ops are worth more to the rules than the mixed policy's better single-step accuracy is to greedy "
     "execution. Three seeds; the differences between these options are each within about one binomial standard error.")
+STEP_ERRORS_PMIX = (
+    "Reading, against the two sections above (the same planners): mixing does part of what training on subgoals was "
+    "meant to do. Where the words are exact, the mixed-goal policy raises progress at 0.630 of the steps with its "
+    "planner's subgoal (the default policy 0.589, the subgoal-only one 0.606) and at 0.79 with the tokenized true next "
+    "frame (0.84 / 0.74): it executes the generated images best of the three and true frames nearly as well as the "
+    "default. Of the failed episodes' steps it picks nothing in 0.26-0.39 (0.13-0.22 / 0.36-0.48) and an object the "
+    "instruction does not name in 0.08-0.10 (0.12-0.14 / 0.06-0.08): between the two. The words are the same planners' "
+    "(failed-episode steps with exact words 0.15 in all three), so they still bound SR.")
 STEP_ERRORS_PGEN = (
     "Reading, against the section above (the same planners, words and episodes up to where the policies differ): the gain "
     "is not the one intended. Where the words are exact, the policy trained on its planner's subgoals raises progress at "
@@ -1269,6 +1277,8 @@ def report():
                section(retry, "retry.json"), section(step_errors, "step_errors.json"),
                section(lambda r: step_errors(r, "step_errors_pgen.json", "Each step again, with the policy trained on the "
                                              "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),
+               section(lambda r: step_errors(r, "step_errors_pmix.json", "Each step with the policy trained on a mix of "
+                                             "true frames and subgoals", STEP_ERRORS_PMIX), "step_errors_pmix.json"),
                section(lambda r: step_errors(r, "step_errors_maskgit.json", "Each step of the one-pass head's and MaskGIT's "
                                              "systems", STEP_ERRORS_MASKGIT, MASKGIT_GROUPS), "step_errors_maskgit.json"),
                section(lambda r: step_errors(r, "step_errors_budget.json", "Each step after 3x the last planner stage",
