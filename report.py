@@ -1108,6 +1108,43 @@ def oracle_actor(r, name="oracle_actor_regsem.json", pairs=REG_PAIRS, intro=""):
     return out
 
 
+PROFILE_FLOPS_READING = (
+    "Reading: the default schedule is ~138 TFLOP of counted work (matmuls, convolutions, attention; elementwise ops "
+    "and the reward's CPU code are not counted), 35% of it SFT. With collection, tokenizing and the closed loop taking "
+    "~90 s (pipeline_default_amd31), the 20-minute target leaves ~1,110 s for training: ~125 GFLOP/s over the whole "
+    "schedule, 0.9-1.05x the rate of a large square matmul on these two cores (118-142 GFLOP/s over this session's "
+    "runs: the VM's speed moves), against ~80 GFLOP/s now. The planner's matmuls are 128 wide and the convolutions "
+    "small; they run at half to three quarters of the large-matmul rate, the policy lowest. So faster kernels cannot "
+    "close the gap on this machine; less work can (a smaller schedule, which costs SR: the budget table), or a faster "
+    "CPU (the Intel's 1,357 s). Step times of one stage vary up to ~30% between runs of the script minutes apart; the "
+    "FLOP counts do not.")
+
+
+def profile_flops(r, name="profile_flops.json"):
+    """Per-stage FLOPs of a training step (experiments/profile_steps.py --only flops) against its time, here and by
+    the pipeline's own stage timers (pipeline_default_amd31.json, the same config and machine kind)."""
+    fl, timers = r["flops"], (load("pipeline_default_amd31.json") or {}).get("seconds", {})
+    out = [f"### What a training step computes: `{r['command']}` (`results/{name}`)",
+           f"Measured on {machine(r)}, on runs/{r.get('run', '-')}'s weights and demos (the RSFT reward's cost depends on "
+           "the images it scores). FLOPs counted by `torch.utils.flop_counter` over one training step (forward + "
+           "backward), the CPU flash-attention kernel given the library's attention formulas; a 1024 x 1024 float32 "
+           f"matmul runs at {fl['matmul_1024_gflops_per_s']:.0f} GFLOP/s on the same two threads (the best of 5 "
+           "rounds). The last two columns divide each stage's FLOPs by its seconds in `python evlp.py --name "
+           "default_amd31` (session 31, the same config; the timer includes the stage's held-out measurement).", "",
+           header("stage", "batch", "GFLOP / step", "steps", "stage TFLOP", "s / step", "GFLOP/s",
+                  "s / step (pipeline)", "GFLOP/s (pipeline)")]
+    for stage, v in fl["stages"].items():
+        sec = timers.get(stage)
+        out.append(row(stage, v["batch"], f(v["gflop_per_step"], 2), v["steps"], f(v["stage_gflop"] / 1000, 1),
+                       f(v["step_s"]), f(v["gflops_per_s"], 0), f(sec / v["steps"]) if sec else "-",
+                       f(v["stage_gflop"] / sec, 0) if sec else "-"))
+    total = sum(timers.get(k, 0) for k in fl["stages"])
+    out += ["", f"The schedule: {fl['schedule_gflop'] / 1000:.1f} TFLOP, {fl['schedule_s_at_matmul_rate']:.0f} s at "
+            f"the matmul's rate; the pipeline's stages took {total:.0f} s "
+            f"({fl['schedule_gflop'] / total:.0f} GFLOP/s). " + PROFILE_FLOPS_READING if total else ""]
+    return out
+
+
 def bench(r, name="bench.json", title="Sampling efficiency and throughput", intro=""):
     k, n = r["scaling_k"], r["scaling_n"]
     ratio_8 = f"{r['ar_over_onepass_8']:.1f}x (target >= 20) with the K sequences batched"
@@ -1293,6 +1330,7 @@ def report():
                                           PIPELINE_MASKGIT_S1), "pipeline_maskgit8_s1.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s2.json", "MaskGIT-style decoding at seed 2",
                                           PIPELINE_MASKGIT_S2), "pipeline_maskgit8_s2.json"),
+               section(profile_flops, "profile_flops.json"),
                section(lambda r: bench(r, BENCH_AMD24, "Sampling cost with session 24's default weights (the README's bench in "
                                        "sessions 27-38)", BENCH_AMD), BENCH_AMD24),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",

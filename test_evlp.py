@@ -398,6 +398,23 @@ def test_encoder_width_is_its_own_field_the_spatial_encoder_follows_it_and_0_is_
     assert evlp.EVLP(wide_cfg, wide, sem).vision(x).shape == (2, cfg.n_pos, cfg.d_model)
 
 
+def test_flop_count_matches_hand_counts_for_a_linear_layer_and_cpu_attention(monkeypatch):
+    """experiments/profile_steps.py's flops_of: a linear layer's forward + backward is 3 x 2 B n m, and the CPU
+    flash-attention kernel, which torch's counter has no formula for, counts as QK^T and AV forward (2 x 2 B h T^2 c)
+    plus the five matmuls of its backward."""
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from profile_steps import flops_of
+    lin, x = torch.nn.Linear(16, 8), torch.randn(5, 16, requires_grad=True)
+    assert flops_of(lambda: lin(x).sum().backward()) == 3 * 2 * 5 * 16 * 8
+    B, h, T, c = 2, 3, 7, 4
+    q = torch.randn(B, h, T, c, requires_grad=True)
+    mask = torch.ones(B, 1, T, T, dtype=torch.bool)
+    sdpa = lambda: torch.nn.functional.scaled_dot_product_attention(q, q, q, attn_mask=mask)
+    assert flops_of(sdpa) == 2 * 2 * B * h * T * T * c
+    assert flops_of(lambda: sdpa().sum().backward()) == \
+        (2 + 5) * 2 * B * h * T * T * c
+
+
 def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes(monkeypatch):
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from tokenizer_budget import partition_bound

@@ -1,11 +1,16 @@
-"""python experiments/profile_steps.py: where a training step's time goes, and the speed levers tried on it.
+"""python experiments/profile_steps.py [--out FILE] [--only flops]: where a training step's time goes, and the speed
+levers tried on it.
 
 Times (2 threads, untrained weights at the default config, real demo frames from envs.collect) a tokenizer step
 (batch 64) and an SFT step (batch 24) with their top torch.profiler ops; the attention of one SFT layer with
 SDPA + boolean block mask (what evlp uses), SDPA + float mask and explicit softmax attention; contiguous vs
 channels-last tokenizer training and decoding; float32 vs bfloat16 autocast (fast only where the CPU has AMX or
-AVX-512 BF16). Writes results/profile_steps.json.
+AVX-512 BF16). `flops`: each pipeline stage's training step at its own batch, its FLOPs counted by
+torch.utils.flop_counter (forward + backward) against its time, beside a 1024 x 1024 matmul's rate (what the CPU
+gives, the best of 5 rounds), and the FLOPs of the whole default schedule: is a stage compute-bound, and what would the 20-minute target
+need? Writes results/profile_steps.json.
 """
+import argparse
 import json
 import os
 import sys
@@ -50,13 +55,81 @@ def train_step(module, loss_fn):
     return step
 
 
+def flops_of(fn):
+    """FLOPs torch.utils.flop_counter counts in one call of fn (matmuls, convolutions, attention; not elementwise).
+    Its attention formulas cover the CUDA kernels only: the CPU flash kernel gets the same ones here."""
+    from torch.utils import flop_counter as fc
+    aten = torch.ops.aten
+    cpu_attention = {
+        aten._scaled_dot_product_flash_attention_for_cpu:
+            lambda q, k, v, *_, out_shape=None, **__: fc.sdpa_flop_count(q, k, v),
+        aten._scaled_dot_product_flash_attention_for_cpu_backward:
+            lambda g, q, k, v, *_, out_shape=None, **__: fc.sdpa_backward_flop_count(g, q, k, v)}
+    with fc.FlopCounterMode(display=False, custom_mapping=cpu_attention) as counter:
+        fn()
+    return counter.get_total_flops()
+
+
+def stage_flops(cfg, D, tok, sem, model=None, pol=None):
+    """Per pipeline stage: GFLOP per training step, seconds per step, GFLOP/s, and the stage's GFLOP over its
+    default steps; plus a 1024 x 1024 float32 matmul's GFLOP/s on the same threads. model / pol: a finished run's
+    planner and policy to time (the RSFT reward's cost depends on the images it scores), else untrained ones."""
+    a, b_ = torch.randn(1024, 1024), torch.randn(1024, 1024)
+    best = min(seconds(lambda: a @ b_, n=10) for _ in range(5))   # the best of 5 rounds: what the CPU gives at most
+    out = {"matmul_1024_gflops_per_s": 2 * 1024 ** 3 / best / 1e9, "stages": {}}
+    b = evlp.batch_of(D, torch.arange(cfg.batch))
+    frames = torch.cat([D["x_t"], D["x_next"]])[:64]
+    caps = D["caption"][:64]
+    t, s = evlp.Tokenizer(cfg), evlp.SemanticEncoder(cfg)
+    model = (model or evlp.EVLP(cfg, tok, sem)).train()
+    pol = (pol or evlp.Policy(cfg, "multimodal")).train()
+    reward_fn = evlp.make_reward_fn(tok, cfg)
+    steps = {   # (module, loss, steps in the default schedule, batch)
+        "tokenizer": (t, lambda: evlp.tokenizer_loss(t, frames, cfg)[0], cfg.tok_steps, 64),
+        "semantic": (s, lambda: evlp.siglip_loss(s.embed_image(D["x_t"][:64]), s.embed_text(caps), s.t, s.b),
+                     cfg.sem_steps, 64),
+        "planner_pretrain": (model, lambda: evlp.idm_loss(model, b) + evlp.fdm_loss(model, b), cfg.pretrain_steps,
+                             cfg.batch),
+        "planner_sft": (model, lambda: evlp.sft_loss(model, b)[0], cfg.sft_steps, cfg.batch),
+        "planner_rsft": (model, lambda: evlp.rsft_loss(model, b, reward_fn, cfg)[0], cfg.rsft_steps, cfg.batch),
+        "policy_multimodal": (pol, lambda: evlp.policy_loss(pol, b, cfg.goal_dropout), cfg.policy_steps, cfg.batch)}
+    for name, (module, loss_fn, n_steps, batch) in steps.items():
+        step = train_step(module, loss_fn)
+        gflop, sec = flops_of(step) / 1e9, seconds(step, n=5, warm=2)
+        out["stages"][name] = {"batch": batch, "gflop_per_step": gflop, "step_s": sec, "gflops_per_s": gflop / sec,
+                               "steps": n_steps, "stage_gflop": gflop * n_steps}
+    out["schedule_gflop"] = sum(v["stage_gflop"] for v in out["stages"].values())
+    out["schedule_s_at_matmul_rate"] = out["schedule_gflop"] / out["matmul_1024_gflops_per_s"]
+    return out
+
+
 def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--out", default="results/profile_steps.json")
+    ap.add_argument("--only", default="", help="'flops': only the per-stage FLOP rates")
+    ap.add_argument("--run", default="", help="with --only flops: time the planner and policy steps on this finished "
+                    "run's weights (demos, tokenizer and encoder too)")
+    args = ap.parse_args()
     torch.set_num_threads(2)
+    torch.set_flush_denormal(True)   # as the pipeline
     torch.manual_seed(0)
     cfg = evlp.Config()
     D = evlp.to_tensors(envs.collect(list(envs.TASKS), 2, seed=0))
     tok, sem = evlp.Tokenizer(cfg), evlp.SemanticEncoder(cfg).eval().requires_grad_(False)
-    res = {"command": "python experiments/profile_steps.py", "machine": evlp.machine()}
+    res = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine()}
+    if args.only == "flops":
+        model = pol = None
+        if args.run:
+            _, cfg, (tok, sem, model, pol) = evlp.load_run(args.run)
+            D = evlp.to_tensors(envs.load_npz(os.path.join("runs", args.run, "demos.npz")))
+            D = evlp.batch_of(D, torch.randperm(len(D["x_t"]), generator=torch.Generator().manual_seed(0))[:256])
+            res["run"] = args.run
+        D = evlp.add_image_targets(D, tok.eval().requires_grad_(False), cfg)
+        res["flops"] = stage_flops(cfg, D, tok, sem, model, pol)
+        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+        json.dump(res, open(args.out, "w"), indent=1)
+        print(json.dumps(res, indent=1))
+        return
 
     x = D["x_t"][:64]
     tok_step = train_step(tok, lambda: evlp.tokenizer_loss(tok, x, cfg)[0])
@@ -109,8 +182,9 @@ def main():
             "tokenizer_step_s": seconds(train_step(t, autocast(lambda: evlp.tokenizer_loss(t, x, cfg)[0], dtype))),
             "sft_step_s": seconds(train_step(model, autocast(lambda: evlp.sft_loss(model, b)[0], dtype))),
             "decode_8_ms": 1000 * seconds(autocast(lambda: t.decode(ids), dtype), n=30)}
-    os.makedirs("results", exist_ok=True)
-    json.dump(res, open("results/profile_steps.json", "w"), indent=1)
+    res["flops"] = stage_flops(cfg, D, tok, sem)
+    os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+    json.dump(res, open(args.out, "w"), indent=1)
     print(json.dumps(res, indent=1))
 
 
