@@ -967,7 +967,7 @@ RETRY_RULES = ("greedy", "retry", "pick", "both")   # experiments/retry.py's rul
 
 
 def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a retry rule", reading=RETRY_READING):
-    """Stuck episodes and the retry rule (experiments/retry.py): greedy vs retry per run and actor."""
+    """Stuck episodes and the retry rules (experiments/retry.py): greedy vs each rule per run and actor."""
     commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
     out = [f"### {title}: {commands} (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Each finished run's system on the pipeline's test episodes "
@@ -975,10 +975,10 @@ def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a
            "nothing is planned again) and with `System(retry=True)`: a row whose last step moved nothing samples its words "
            "from the planner (temperature 1; the subgoal image follows them). Where a run has them (session 42): `pick`, "
            "`System(retry_pick=True)`: such a row's learned policy samples its pick from its pick heatmap's softmax (the "
-           "place is its argmax given that pick; the words stay greedy); `both`: the two at once. The failed episodes' steps: the share that "
-           "moved nothing (`noop`), lowered the task's progress (`undo`), raised it (`progress`); the rest moved something "
-           "and left progress where it was (`-`: measured before evaluate counted it). The greedy rows reproduce the "
-           "pipeline's own SR (`pipeline SR`).", "",
+           "place is its argmax given that pick; the words stay greedy); `both`: the two at once. The failed episodes' "
+           "steps: the share that moved nothing (`noop`), lowered the task's progress (`undo`), raised it (`progress`); "
+           "the rest moved something and left progress where it was (`-`: measured before evaluate counted it). The "
+           "greedy rows reproduce the pipeline's own SR (`pipeline SR`).", "",
            header("run", "actor", "rule", *FAMILIES, "SR", "LA exact", "noop", "undo", "progress", "pipeline SR")]
     gains = {}
     for run, v in r["runs"].items():
@@ -992,7 +992,8 @@ def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a
                                    and actor == "policy" else ""))
             for rule in RETRY_RULES[1:]:
                 if f"{actor}_{rule}" in v and f"{actor}_greedy" in v:
-                    gains.setdefault((actor, rule), []).append(v[f"{actor}_{rule}"]["sr_mean"] - v[f"{actor}_greedy"]["sr_mean"])
+                    gain = v[f"{actor}_{rule}"]["sr_mean"] - v[f"{actor}_greedy"]["sr_mean"]
+                    gains.setdefault((actor, rule), []).append(gain)
     if gains:
         out += ["", "Each rule minus greedy, paired per run: " + "; ".join(
             f"{a} {rule} {statistics.mean(g):+.3f}" + (f" +- {statistics.pstdev(g):.3f}" if len(g) > 1 else "")

@@ -1,14 +1,16 @@
-"""python experiments/profile_steps.py [--out FILE] [--only flops]: where a training step's time goes, and the speed
-levers tried on it.
+"""python experiments/profile_steps.py [--only flops [--run r]] [--out FILE]: where a training step's time goes, and
+the speed levers tried on it.
 
 Times (2 threads, untrained weights at the default config, real demo frames from envs.collect) a tokenizer step
 (batch 64) and an SFT step (batch 24) with their top torch.profiler ops; the attention of one SFT layer with
 SDPA + boolean block mask (what evlp uses), SDPA + float mask and explicit softmax attention; contiguous vs
 channels-last tokenizer training and decoding; float32 vs bfloat16 autocast (fast only where the CPU has AMX or
-AVX-512 BF16). `flops`: each pipeline stage's training step at its own batch, its FLOPs counted by
-torch.utils.flop_counter (forward + backward) against its time, beside a 1024 x 1024 matmul's rate (what the CPU
-gives, the best of 5 rounds), and the FLOPs of the whole default schedule: is a stage compute-bound, and what would the 20-minute target
-need? Writes results/profile_steps.json.
+AVX-512 BF16). Writes results/profile_steps.json.
+
+`--only flops` instead: each pipeline stage's training step at its own batch (on run r's weights and demos where
+given), its FLOPs counted by torch.utils.flop_counter (forward + backward) against its time, beside a 1024 x 1024
+matmul's rate (what the CPU gives, the best of 5 rounds), and the FLOPs of the whole default schedule: is a stage
+compute-bound, and what would the 20-minute target need?
 """
 import argparse
 import json
@@ -106,7 +108,7 @@ def stage_flops(cfg, D, tok, sem, model=None, pol=None):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/profile_steps.json")
-    ap.add_argument("--only", default="", help="'flops': only the per-stage FLOP rates")
+    ap.add_argument("--only", default="", choices=["", "flops"], help="flops: the per-stage FLOP rates instead")
     ap.add_argument("--run", default="", help="with --only flops: time the planner and policy steps on this finished "
                     "run's weights (demos, tokenizer and encoder too)")
     args = ap.parse_args()
@@ -182,7 +184,6 @@ def main():
             "tokenizer_step_s": seconds(train_step(t, autocast(lambda: evlp.tokenizer_loss(t, x, cfg)[0], dtype))),
             "sft_step_s": seconds(train_step(model, autocast(lambda: evlp.sft_loss(model, b)[0], dtype))),
             "decode_8_ms": 1000 * seconds(autocast(lambda: t.decode(ids), dtype), n=30)}
-    res["flops"] = stage_flops(cfg, D, tok, sem)
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     json.dump(res, open(args.out, "w"), indent=1)
     print(json.dumps(res, indent=1))
