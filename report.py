@@ -860,6 +860,58 @@ PMIX_READING = ("Reading: SR rises at every seed against the default, +0.013 +- 
                 "The gains are in stacking and matching; the letter families stay where they were. Three seeds, each "
                 "gain about one binomial standard error (~0.012): suggestive, not settled. The default keeps App. E's "
                 "true frames.")
+POLICY_VARIANTS = (   # (label, goals, policy steps, per-seed source): the same three planners, only the policy differs
+    ("default (App. E)", "true", 1200, ["pipeline_lr1e3_amd25", "pipeline_lr1e3_s1_amd26", "pipeline_lr1e3_s2_amd26"]),
+    ("3x the steps", "true", 3600, [f"language_policy:evlp_policy_x3/seed{s}" for s in range(3)]),
+    ("subgoals", "generated", 1200, [f"pipeline_pgen_s{s}" for s in range(3)]),
+    ("half and half", "mixed", 1200, [f"pipeline_pmix_s{s}" for s in range(3)]),
+    ("half and half, 3x the steps", "mixed", 3600, [f"pipeline_pmix3x_s{s}" for s in range(3)]))
+POLICY_VARIANTS_READING = (
+    "Reading: every variant beats App. E's policy at every seed, on average by one to two binomial standard errors "
+    "(~0.012 per seed); "
+    "3x the steps and the half-and-half goals gain alike (+0.013), and together +0.023 +- 0.013 (0.153 / 0.154 / 0.198: "
+    "seed 2's stacking 0.61 against 0.45, seed 1 below the half-and-half policy at 1,200 steps), so the two add up only "
+    "in part and unevenly. The execution side is worth ~0.01-0.03 of SR here; the words (the planner's, the same in "
+    "every row) bound the rest, and the letter families stay at 0.00-0.13 in every row where they are stored.")
+
+
+def policy_variants():
+    """The low-level policy's variants on the same planners (seed for seed): closed-loop SR and held-out pick / place."""
+    rows, base = [], None
+    for label, goals, steps, sources in POLICY_VARIANTS:
+        cells = []
+        for src in sources:
+            if src.startswith("language_policy:"):
+                r = (load("language_policy.json") or {}).get("runs", {}).get(src.split(":", 1)[1])
+                cells.append(r and (r["sr_mean"], r["policy"]["pick_acc"], r["policy"]["place_acc"]))
+            else:
+                r = load(src + ".json")
+                p = r and r["stages"]["policy_multimodal"]
+                cells.append(r and (r["eval"]["sr_mean"], p["pick_acc"], p["place_acc"]))
+        if not all(cells):
+            continue
+        sr = [c[0] for c in cells]
+        base = base or sr
+        gain = [a - b for a, b in zip(sr, base)]
+        rows.append(row(label, goals, steps, " / ".join(f(x) for x in sr), pm(sr),
+                        f"{statistics.mean(gain):+.3f} +- {statistics.pstdev(gain):.3f}" if gain != [0.0] * 3 else "-",
+                        f"{min(c[1] for c in cells):.3f}-{max(c[1] for c in cells):.3f} / "
+                        f"{min(c[2] for c in cells):.3f}-{max(c[2] for c in cells):.3f}"))
+    if len(rows) < 2:
+        return []
+    return ["### The low-level policy's variants on the same planners (`results/pipeline_{lr1e3_*,pgen_s*,pmix_s*,"
+            "pmix3x_s*}.json`, `results/language_policy.json`)",
+            "Not in the paper beyond the first row. Today's default planners at seeds 0-2 (the lr1e3 runs, whose stages "
+            "ablations_lr1e3_sS_A_full repeats and the other rows copy), each with its own multimodal policy: App. E's "
+            "(true next frames, 1,200 steps), the same trained 3x as long (`python evlp.py language_policy`, "
+            "evlp_policy_x3), on its planner's subgoals (`--policy_goal generated`), on a coin per row between the two "
+            "(`--policy_goal mixed`), and that at 3x the steps (`python evlp.py --name pmix3x_sS --seed S --policy_goal "
+            "mixed --policy_steps 3600`, session 42). Greedy closed loop, 50 test episodes per task; held-out pick / "
+            "place given the true next frame (the range over seeds).", "",
+            header("policy", "goals", "steps", "SR seeds 0 / 1 / 2", "SR", "paired vs default", "pick / place"),
+            *rows, "", POLICY_VARIANTS_READING]
+
+
 BUDGET_GROUPS = [("RSFT 400 steps (default)", ["ablations_lr1e3_s0_A_full"]), ("RSFT 1,200 steps", ["rsft1200_s0"])]
 STEP_ERRORS_BUDGET = (
     "Reading (seed 0 only: the other seeds' rsft1200 runs are not on this machine): 3x the last planner stage raises SR "
@@ -1312,6 +1364,7 @@ def report():
                             PGEN_SEEDS + PGEN_READING, before="true", policy=True),
                paired_seeds("The policy trained on a mix of true frames and its planner's subgoals", PMIX_PAIRS,
                             "policy_goal", PMIX_SEEDS + PMIX_READING, before="true", policy=True),
+               policy_variants(),
                section(retry, "retry.json"), section(step_errors, "step_errors.json"),
                section(lambda r: step_errors(r, "step_errors_pgen.json", "Each step again, with the policy trained on the "
                                              "planner's subgoals", STEP_ERRORS_PGEN), "step_errors_pgen.json"),
