@@ -872,7 +872,7 @@ POLICY_VARIANTS_READING = (
     "3x the steps and the half-and-half goals gain alike (+0.013), and together +0.023 +- 0.013 (0.153 / 0.154 / 0.198: "
     "seed 2's stacking 0.61 against 0.45, seed 1 below the half-and-half policy at 1,200 steps), so the two add up only "
     "in part and unevenly. The execution side is worth ~0.01-0.03 of SR here; the words (the planner's, the same in "
-    "every row) bound the rest, and the letter families stay at 0.00-0.13 in every row where they are stored.")
+    "every row) bound the rest, and the letter families stay at 0.00-0.13 in every row.")
 
 
 def policy_variants():
