@@ -814,15 +814,16 @@ def last_stage_lr():
     return out
 
 
+LR1E3_RUNS = ("lr1e3_amd25", "lr1e3_s1_amd26", "lr1e3_s2_amd26")   # today's default at seeds 0-2: the pairs' reference
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
-ET_PAIRS = (("lr1e3_amd25", "et01_amd27"), ("lr1e3_s1_amd26", "et01_s1_amd28"), ("lr1e3_s2_amd26", "et01_s2_amd28"))
+ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
             "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
             "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
             "stage seconds are not a measurement: they were paused while other commands ran. The 2e-3 runs trained at "
             "the default of their day; since session 27 (this table's third pair) the default is 1e-3, so at later "
             "commits their commands need `--lr 2e-3`.")
-REG_PAIRS = (("lr1e3_amd25", "regsem_s0"), ("lr1e3_s1_amd26", "regsem_s1"), ("lr1e3_s2_amd26", "regsem_s2"))
+REG_PAIRS = tuple(zip(LR1E3_RUNS, [f"regsem_s{s}" for s in range(3)]))
 REG_SEEDS = ("Today's default (the lr1e3 runs of the LR table above) against `--sem_region_weight 1`, seed for seed on the AMD: "
              "`python evlp.py --name regsem_sS --seed S --sem_region_weight 1` for S = 0, 1, 2 (session 32), each with its "
              "partner's tokenizer copied into its run directory (the same config and seed; the demos collected again, "
@@ -835,7 +836,7 @@ ET_SEEDS = ("Today's default (the lr1e3 runs of the section above) against `--en
             "differ. Stage seconds are not a measurement (runs were paused while other commands ran).")
 
 
-PGEN_PAIRS = (("lr1e3_amd25", "pgen_s0"), ("lr1e3_s1_amd26", "pgen_s1"), ("lr1e3_s2_amd26", "pgen_s2"))
+PGEN_PAIRS = tuple(zip(LR1E3_RUNS, [f"pgen_s{s}" for s in range(3)]))
 PGEN_SEEDS = ("Not in the paper. Today's default (the lr1e3 runs of the LR table above, whose every stage and SR "
               "ablations_lr1e3_s<seed>_A_full repeats) against `--policy_goal generated`, seed for seed: `python evlp.py "
               "--name pgen_sS --seed S --policy_goal generated` for S = 0, 1, 2 (session 41), each started from "
@@ -848,7 +849,7 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
                 "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
                 "below: not by executing right words better. The default keeps App. E's true frames.")
-PMIX_PAIRS = (("lr1e3_amd25", "pmix_s0"), ("lr1e3_s1_amd26", "pmix_s1"), ("lr1e3_s2_amd26", "pmix_s2"))
+PMIX_PAIRS = tuple(zip(LR1E3_RUNS, [f"pmix_s{s}" for s in range(3)]))
 PMIX_SEEDS = ("Not in the paper. As the section above, with `--policy_goal mixed`: `python evlp.py --name pmix_sS --seed S "
               "--policy_goal mixed` for S = 0, 1, 2 (session 42), from the same copied stages, so only the policy differs: "
               "a coin per training row (its own seeded generator, so the policy's initialization and batches stay those of "
@@ -861,7 +862,7 @@ PMIX_READING = ("Reading: SR rises at every seed against the default, +0.013 +- 
                 "gain about one binomial standard error (~0.012): suggestive, not settled. The default keeps App. E's "
                 "true frames.")
 POLICY_VARIANTS = (   # (label, goals, policy steps, per-seed source): the same three planners, only the policy differs
-    ("default (App. E)", "true", 1200, ["pipeline_lr1e3_amd25", "pipeline_lr1e3_s1_amd26", "pipeline_lr1e3_s2_amd26"]),
+    ("default (App. E)", "true", 1200, [f"pipeline_{r}" for r in LR1E3_RUNS]),
     ("3x the steps", "true", 3600, [f"language_policy:evlp_policy_x3/seed{s}" for s in range(3)]),
     ("subgoals", "generated", 1200, [f"pipeline_pgen_s{s}" for s in range(3)]),
     ("half and half", "mixed", 1200, [f"pipeline_pmix_s{s}" for s in range(3)]),

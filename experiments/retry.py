@@ -19,6 +19,7 @@ import sys
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import evlp  # noqa: E402
 
+RULES = ("greedy", "retry", "pick", "both")   # greedy as the pipeline; sample the plan, the policy's pick, or both
 KEEP = ("sr_mean", "sr_family", "valid", "exact", "psnr", *evlp.FAILED_STEPS)
 
 
@@ -29,9 +30,9 @@ def main():
     ap.add_argument("--rules", default="greedy,retry", help="greedy, retry (the plan), pick (the policy's pick), both")
     ap.add_argument("--out", default="results/retry.json")
     args = ap.parse_args()
-    unknown = set(args.rules.split(",")) - {"greedy", "retry", "pick", "both"}
+    unknown = set(args.rules.split(",")) - set(RULES)
     if unknown:
-        ap.error(f"unknown --rules {sorted(unknown)}: choose from greedy, retry, pick, both")
+        ap.error(f"unknown --rules {sorted(unknown)}: choose from {', '.join(RULES)}")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     command = "python " + " ".join(sys.argv)
     commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added rows
