@@ -300,12 +300,13 @@ PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic enc
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
-FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), three seeds. Each seed's default run is the ablation table's "
-              "A_full (`ablations_lr1e3_s<seed>_A_full`, trained again by `python evlp.py --name ablations_lr1e3_s<seed>_A_full "
-              "--seed <seed>`: seed 2 in session 34, seeds 0 and 1 in session 35, every measurement and the SR per family equal "
-              "to the earlier runs of that config). Its RSFT and SFT-only runs have exactly the configs of the ablation table's "
+FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), seeds 0-2 (sessions 34-35) and 3-4 (session 43). Each seed's "
+              "default run is the ablation table's A_full (`ablations_lr1e3_s<seed>_A_full`, trained again by `python evlp.py "
+              "--name ablations_lr1e3_s<seed>_A_full --seed <seed>`: seed 2 in session 34, seeds 0 and 1 in session 35, every "
+              "measurement and the SR per family equal to the earlier runs of that config; seeds 3 and 4 by the five-seed "
+              "command above, session 43). Its RSFT and SFT-only runs have exactly the configs of the ablation table's "
               "A_full and F_wo_rl rows (the SFT-only runs of seeds 0 and 1, trained here, equal F_wo_rl's SR per family and "
-              "plan exact); only the decoded-reference RSFT is new. ")
+              "plan exact; at seeds 3 and 4 both are those rows, reused whole); only the decoded-reference RSFT is new. ")
 COMPRESS_LR1E3 = ("At today's default config (peak LR 1e-3), from each seed's default run (`ablations_lr1e3_s<seed>_A_full`, the "
                   "ablation table's A_full, which is also the dynamic-reward row, reused whole; seed 2's rows were written in "
                   "session 34 by the one-seed command of that day and rewritten, equal, from its runs). ")
@@ -815,6 +816,7 @@ def last_stage_lr():
 
 
 LR1E3_RUNS = ("lr1e3_amd25", "lr1e3_s1_amd26", "lr1e3_s2_amd26")   # today's default at seeds 0-2: the pairs' reference
+DEFAULT_RUNS = LR1E3_RUNS + ("ablations_lr1e3_s3_A_full", "ablations_lr1e3_s4_A_full")   # today's default, seeds 0-4
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
 ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
@@ -849,7 +851,7 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "The policy's held-out accuracy given the true next frame falls (pick 0.998-1.000 -> 0.908-0.943, place "
                 "0.984-0.994 -> 0.871-0.912): it now reads images like its planner's. How it gains is in 'Each step again' "
                 "below: not by executing right words better. The default keeps App. E's true frames.")
-PMIX_PAIRS = tuple(zip(LR1E3_RUNS, [f"pmix_s{s}" for s in range(3)]))
+PMIX_PAIRS = tuple(zip(DEFAULT_RUNS, [f"pmix_s{s}" for s in range(5)]))
 PMIX_SEEDS = ("Not in the paper. As the section above, with `--policy_goal mixed`: `python evlp.py --name pmix_sS --seed S "
               "--policy_goal mixed` for S = 0, 1, 2 (session 42), from the same copied stages, so only the policy differs: "
               "a coin per training row (its own seeded generator, so the policy's initialization and batches stay those of "
@@ -970,6 +972,63 @@ STEP_ERRORS_PGEN = (
     "disagree with their labels, the policy leaves the table alone more often where it is unsure.")
 
 
+FIVE_SEEDS = ("Session 43 added seeds 3 and 4 to the ablation table's A_full (today's default) and F_wo_rl (its SFT-only "
+              "control, Eq. 5 without the RL term): `python evlp.py ablations_lr1e3 --seeds 3,4 --systems A_full,F_wo_rl "
+              "--out results/ablations_lr1e3_s34.json`, both trained from scratch (F_wo_rl from A_full's stages up to SFT and "
+              "its policy, as at seeds 0-2), then `python evlp.py --name ablations_lr1e3_sS_A_full --seed S`, which loads the "
+              "finished run and writes its `results/pipeline_*.json`; and the policy trained on half true frames, half its "
+              "planner's subgoals (`python evlp.py --name pmix_sS --seed S --policy_goal mixed`, from A_full's copied "
+              "stages, as at seeds 0-2). Seeds 0-2 are `results/ablations_lr1e3.json` and the pipeline files of "
+              "the LR table in RESULTS.md (the same runs). The demos and test episodes are the same at every seed; a seed "
+              "changes every initialization and batch. SR over 1,000 test episodes (50 per task); its binomial standard "
+              "error at these rates is ~0.011 per run.")
+
+
+def five_seeds():
+    """Today's default (EVLP RSFT), its SFT-only control and the mixed-goal policy at seeds 0-4, seed for seed."""
+    tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
+    if None in tables:
+        return []
+    runs = {k: v for t in tables for k, v in t["runs"].items()}
+    seeds = [s for s, n in enumerate(DEFAULT_RUNS)
+             if f"A_full/seed{s}" in runs and f"F_wo_rl/seed{s}" in runs and load(f"pipeline_{n}.json")]
+    if len(seeds) < 4:
+        return []
+    words = {4: "four", 5: "five"}.get(len(seeds), str(len(seeds)))
+    out = [f"### EVLP RSFT vs SFT at {words} seeds (`results/ablations_lr1e3.json`, `results/ablations_lr1e3_s34.json`, "
+           f"`results/pipeline_{{{','.join(DEFAULT_RUNS[s] for s in seeds)}}}.json`, `results/pipeline_pmix_s*.json`)",
+           FIVE_SEEDS, "", header("seed", "tokenizer PSNR", "plan exact RSFT / SFT only", "oracle-actor SR RSFT / SFT only",
+                                  "SR RSFT", "SR SFT only", "RSFT - SFT", "SR, mixed-goal policy", "mixed - default", *FAMILIES)]
+    cols = {k: [] for k in ("rsft", "sft", "gain", "pmix", "pgain", "orsft", "osft")}
+    fam = {x: [] for x in FAMILIES}
+    for s in seeds:
+        p, a, b = load(f"pipeline_{DEFAULT_RUNS[s]}.json"), runs[f"A_full/seed{s}"], runs[f"F_wo_rl/seed{s}"]
+        assert abs(p["eval"]["sr_mean"] - a["sr_mean"]) < 1e-9, f"{DEFAULT_RUNS[s]} is not A_full/seed{s}"
+        mix = load(f"pipeline_pmix_s{s}.json")
+        vals = {"rsft": a["sr_mean"], "sft": b["sr_mean"], "gain": a["sr_mean"] - b["sr_mean"],
+                "orsft": a["oracle_actor"]["sr_mean"], "osft": b["oracle_actor"]["sr_mean"]}
+        if mix:
+            vals.update(pmix=mix["eval"]["sr_mean"], pgain=mix["eval"]["sr_mean"] - a["sr_mean"])
+        for k, v in vals.items():
+            cols[k].append(v)
+        for x in FAMILIES:
+            fam[x].append(a["sr_family"][x])
+        out.append(row(s, f(p["stages"]["tokenizer"]["psnr"], 2), f"{f(a['plan_exact'])} / {f(b['plan_exact'])}",
+                       f"{f(vals['orsft'])} / {f(vals['osft'])}", f(vals["rsft"]), f(vals["sft"]), f"{vals['gain']:+.3f}",
+                       f(vals.get("pmix")), f"{vals['pgain']:+.3f}" if "pgain" in vals else "-",
+                       *(f(a["sr_family"][x], 2) for x in FAMILIES)))
+    ms = lambda xs, sign="": (f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} "
+                              f"(s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})")
+    out += ["", f"Over the {len(seeds)} seeds (mean +- std; s.e.: the standard error of the mean): EVLP RSFT {ms(cols['rsft'])}, SFT only {ms(cols['sft'])}; paired RSFT - SFT "
+            f"{ms(cols['gain'], '+')}, higher at {sum(g > 0 for g in cols['gain'])} of {len(seeds)} seeds. With the oracle "
+            f"actor: RSFT {ms(cols['orsft'])}, SFT only {ms(cols['osft'])}. EVLP RSFT per family: "
+            + ", ".join(f"{x} {statistics.mean(v):.2f}" for x, v in fam.items()) + "."]
+    if len(cols["pmix"]) == len(seeds):
+        out[-1] += (f" The mixed-goal policy on the same planners: {ms(cols['pmix'])}, paired against the default's "
+                    f"{ms(cols['pgain'], '+')}, higher at {sum(g > 0 for g in cols['pgain'])} of {len(seeds)} seeds.")
+    return out
+
+
 def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
     """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished);
     `before`: the field's value in runs saved before it existed (its default then); `policy`: also the policy's
@@ -979,7 +1038,7 @@ def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
     if len(pairs) < 2:
         return []
     names = [n for p in pairs for n in p[2:]]
-    words = {2: "two", 3: "three"}.get(len(pairs), str(len(pairs)))
+    words = {2: "two", 3: "three", 4: "four", 5: "five"}.get(len(pairs), str(len(pairs)))
     out = [f"### {title}, {words} seeds (`results/pipeline_{{{','.join(names)}}}.json`)", intro, "",
            header("run", "seed", field, "tokenizer PSNR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid",
                   *(["policy pick / place"] if policy else []), "closed-loop SR", *FAMILIES)]
@@ -1334,6 +1393,7 @@ def report():
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
+             five_seeds(),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_S0), BENCH)]
