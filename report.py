@@ -1330,6 +1330,9 @@ def targets():
     today = today if all(today) else []
     new = [r["eval"]["sr_mean"] for r in today]
     low = min((statistics.mean(r["eval"]["sr_family"][x] for r in today) for x in FAMILIES), default=0)   # seed-mean
+    runs5 = [load(f"pipeline_{n}.json") for n in DEFAULT_RUNS]   # ... and at seeds 0-4
+    five = [r["eval"]["sr_mean"] for r in runs5] if all(runs5) else []
+    low5 = min((statistics.mean(r["eval"]["sr_family"][x] for r in runs5) for x in FAMILIES), default=0) if five else 0
     lp = loc["stages"]["planner_pretrain"] if loc else None
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
@@ -1346,6 +1349,9 @@ def targets():
         *([("... today's default, three seeds on the AMD (table 1's EVLP RSFT rows, `python evlp.py table1_lr1e3`)", "(same)", f"{statistics.mean(new):.3f} +- "
             f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
             "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
+        *([("... today's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
+            "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
+            ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
