@@ -853,16 +853,19 @@ PGEN_READING = ("Reading: SR rises at every seed, by +0.008 +- 0.003 (0.125 / 0.
                 "below: not by executing right words better. The default keeps App. E's true frames.")
 PMIX_PAIRS = tuple(zip(DEFAULT_RUNS, [f"pmix_s{s}" for s in range(5)]))
 PMIX_SEEDS = ("Not in the paper. As the section above, with `--policy_goal mixed`: `python evlp.py --name pmix_sS --seed S "
-              "--policy_goal mixed` for S = 0, 1, 2 (session 42), from the same copied stages, so only the policy differs: "
+              "--policy_goal mixed` for S = 0, 1, 2 (session 42) and 3, 4 (session 43, against the default runs of those seeds, "
+              "`ablations_lr1e3_sS_A_full`, trained in that session), from the same copied stages, so only the policy differs: "
               "a coin per training row (its own seeded generator, so the policy's initialization and batches stay those of "
               "pgen_sS) gives it the planner's subgoal or the true next frame, half and half; goal dropout on top as always. ")
-PMIX_READING = ("Reading: SR rises at every seed against the default, +0.013 +- 0.004 (0.125 / 0.149 / 0.161 -> 0.133 / "
-                "0.161 / 0.179), and against the policy trained on subgoals alone (0.132 / 0.153 / 0.173, the section "
+PMIX_READING = ("Reading: SR rises at every one of the five seeds against the default, +0.012 +- 0.004 (0.125 / 0.149 / "
+                "0.161 / 0.119 / 0.116 -> 0.133 / 0.161 / 0.179 / 0.126 / 0.132; the standard error of the mean gain "
+                "0.002), and at seeds 0-2 against the policy trained on subgoals alone (0.132 / 0.153 / 0.173, the section "
                 "above) by +0.001 / +0.008 / +0.006, while its held-out accuracy given true frames stays near the "
                 "default's (pick 0.963-0.984, place 0.949-0.967, against 0.908-0.943 / 0.871-0.912 on subgoals alone). "
-                "The gains are in stacking and matching; the letter families stay where they were. Three seeds, each "
-                "gain about one binomial standard error (~0.012): suggestive, not settled. The default keeps App. E's "
-                "true frames.")
+                "The gains are in stacking and matching; the letter families stay where they were. Each seed's gain is "
+                "about one binomial standard error (~0.012), but all five point the same way (seeds 3-4 were run after "
+                "the first three had suggested it): a small, real gain on the execution side. The default keeps App. "
+                "E's true frames.")
 POLICY_VARIANTS = (   # (label, goals, policy steps, per-seed source): the same three planners, only the policy differs
     ("default (App. E)", "true", 1200, [f"pipeline_{r}" for r in LR1E3_RUNS]),
     ("3x the steps", "true", 3600, [f"language_policy:evlp_policy_x3/seed{s}" for s in range(3)]),

@@ -302,17 +302,27 @@ def fig6(base, seeds=(0,), out_path="results/fig6.json"):
 
 
 def _plot_fig6(res, path):
+    """Left: every run's held-out curve (colour = seed); right: each kind's mean over its seeds, +- std shaded."""
     from matplotlib.figure import Figure   # no pyplot: leaves a notebook's backend alone
-    fig = Figure(figsize=(5, 3.4))
-    ax = fig.subplots()
+    fig = Figure(figsize=(9, 3.4))
+    runs, means = fig.subplots(1, 2, sharey=True)
+    styles = {"rsft": ("o-", "RSFT"), "sft": ("s--", "SFT only"), "rsft_decoded": ("^:", "RSFT, decoded-x_t reward")}
     for k, v in sorted(res["runs"].items()):
+        kind, seed = k.split("/seed")
         c = v["heldout_curve"]
-        style = {"rsft": "o-", "sft": "s--", "rsft_decoded": "^:"}[k.split("/")[0]]
-        ax.plot([s for s, _ in c], [x["dynamic"] for _, x in c], style, color=f"C{k.split('seed')[1]}",
-                label=k.replace("rsft_decoded/", "RSFT, decoded-x_t reward, ").replace("rsft/", "RSFT, ")
-                .replace("sft/", "SFT only, "))
-    ax.set(xlabel="step of the last planner stage", ylabel="held-out dynamic reward", title="Fig. 6 analog")
-    ax.legend(fontsize=7)
+        runs.plot([s for s, _ in c], [x["dynamic"] for _, x in c], styles[kind][0], color=f"C{seed}", ms=3, lw=1,
+                  label=f"{styles[kind][1]}, seed {seed}")
+    for i, (kind, (style, label)) in enumerate(styles.items()):
+        curves = [v["heldout_curve"] for k, v in res["runs"].items() if k.split("/")[0] == kind]
+        if not curves:
+            continue
+        steps, ys = [s for s, _ in curves[0]], np.array([[x["dynamic"] for _, x in c] for c in curves])
+        means.plot(steps, ys.mean(0), style, color=f"C{i}", label=f"{label} ({len(curves)} seeds)")
+        means.fill_between(steps, ys.mean(0) - ys.std(0), ys.mean(0) + ys.std(0), color=f"C{i}", alpha=0.15)
+    runs.set(xlabel="step of the last planner stage", ylabel="held-out dynamic reward", title="Fig. 6 analog: each run")
+    means.set(xlabel="step of the last planner stage", title="mean over seeds (+- std)")
+    runs.legend(fontsize=5, ncol=2)
+    means.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
 
