@@ -1022,8 +1022,8 @@ def five_seeds():
                        *(f(a["sr_family"][x], 2) for x in FAMILIES)))
     ms = lambda xs, sign="": (f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} "
                               f"(s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})")
-    out += ["", f"Over the {len(seeds)} seeds (mean +- std; s.e.: the standard error of the mean): EVLP RSFT {ms(cols['rsft'])}, SFT only {ms(cols['sft'])}; paired RSFT - SFT "
-            f"{ms(cols['gain'], '+')}, higher at {sum(g > 0 for g in cols['gain'])} of {len(seeds)} seeds. With the oracle "
+    out += ["", f"Over the {len(seeds)} seeds (mean +- std; s.e.: the standard error of the mean): EVLP RSFT "
+            f"{ms(cols['rsft'])}, SFT only {ms(cols['sft'])}; paired RSFT - SFT {ms(cols['gain'], '+')}, higher at {sum(g > 0 for g in cols['gain'])} of {len(seeds)} seeds. With the oracle "
             f"actor: RSFT {ms(cols['orsft'])}, SFT only {ms(cols['osft'])}. EVLP RSFT per family: "
             + ", ".join(f"{x} {statistics.mean(v):.2f}" for x, v in fam.items()) + "."]
     if len(cols["pmix"]) == len(seeds):
