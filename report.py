@@ -900,7 +900,7 @@ def policy_variants():
         base = base or sr
         gain = [a - b for a, b in zip(sr, base)]
         rows.append(row(label, goals, steps, " / ".join(f(x) for x in sr), pm(sr),
-                        f"{statistics.mean(gain):+.3f} +- {statistics.pstdev(gain):.3f}" if gain != [0.0] * 3 else "-",
+                        f"{statistics.mean(gain):+.3f} +- {statistics.pstdev(gain):.3f}" if any(gain) else "-",
                         f"{min(c[1] for c in cells):.3f}-{max(c[1] for c in cells):.3f} / "
                         f"{min(c[2] for c in cells):.3f}-{max(c[2] for c in cells):.3f}"))
     if len(rows) < 2:
@@ -979,16 +979,14 @@ FIVE_SEEDS = ("Session 43 added seeds 3 and 4 to the ablation table's A_full (to
               "control, Eq. 5 without the RL term): `python evlp.py ablations_lr1e3 --seeds 3,4 --systems A_full,F_wo_rl "
               "--out results/ablations_lr1e3_s34.json`, both trained from scratch (F_wo_rl from A_full's stages up to SFT and "
               "its policy, as at seeds 0-2), then `python evlp.py --name ablations_lr1e3_sS_A_full --seed S`, which loads the "
-              "finished run and writes its `results/pipeline_*.json`; and the policy trained on half true frames, half its "
-              "planner's subgoals (`python evlp.py --name pmix_sS --seed S --policy_goal mixed`, from A_full's copied "
-              "stages, as at seeds 0-2). Seeds 0-2 are `results/ablations_lr1e3.json` and the pipeline files of "
+              "finished run and writes its `results/pipeline_*.json`. Seeds 0-2 are `results/ablations_lr1e3.json` and the pipeline files of "
               "the LR table in RESULTS.md (the same runs). The demos and test episodes are the same at every seed; a seed "
               "changes every initialization and batch. SR over 1,000 test episodes (50 per task); its binomial standard "
               "error at these rates is ~0.011 per run.")
 
 
 def five_seeds():
-    """Today's default (EVLP RSFT), its SFT-only control and the mixed-goal policy at seeds 0-4, seed for seed."""
+    """Today's default (EVLP RSFT) and its SFT-only control at seeds 0-4, seed for seed."""
     tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
     if None in tables:
         return []
@@ -999,26 +997,22 @@ def five_seeds():
         return []
     words = {4: "four", 5: "five"}.get(len(seeds), str(len(seeds)))
     out = [f"### EVLP RSFT vs SFT at {words} seeds (`results/ablations_lr1e3.json`, `results/ablations_lr1e3_s34.json`, "
-           f"`results/pipeline_{{{','.join(DEFAULT_RUNS[s] for s in seeds)}}}.json`, `results/pipeline_pmix_s*.json`)",
+           f"`results/pipeline_{{{','.join(DEFAULT_RUNS[s] for s in seeds)}}}.json`)",
            FIVE_SEEDS, "", header("seed", "tokenizer PSNR", "plan exact RSFT / SFT only", "oracle-actor SR RSFT / SFT only",
-                                  "SR RSFT", "SR SFT only", "RSFT - SFT", "SR, mixed-goal policy", "mixed - default", *FAMILIES)]
-    cols = {k: [] for k in ("rsft", "sft", "gain", "pmix", "pgain", "orsft", "osft")}
+                                  "SR RSFT", "SR SFT only", "RSFT - SFT", *FAMILIES)]
+    cols = {k: [] for k in ("rsft", "sft", "gain", "orsft", "osft")}
     fam = {x: [] for x in FAMILIES}
     for s in seeds:
         p, a, b = load(f"pipeline_{DEFAULT_RUNS[s]}.json"), runs[f"A_full/seed{s}"], runs[f"F_wo_rl/seed{s}"]
         assert abs(p["eval"]["sr_mean"] - a["sr_mean"]) < 1e-9, f"{DEFAULT_RUNS[s]} is not A_full/seed{s}"
-        mix = load(f"pipeline_pmix_s{s}.json")
         vals = {"rsft": a["sr_mean"], "sft": b["sr_mean"], "gain": a["sr_mean"] - b["sr_mean"],
                 "orsft": a["oracle_actor"]["sr_mean"], "osft": b["oracle_actor"]["sr_mean"]}
-        if mix:
-            vals.update(pmix=mix["eval"]["sr_mean"], pgain=mix["eval"]["sr_mean"] - a["sr_mean"])
         for k, v in vals.items():
             cols[k].append(v)
         for x in FAMILIES:
             fam[x].append(a["sr_family"][x])
         out.append(row(s, f(p["stages"]["tokenizer"]["psnr"], 2), f"{f(a['plan_exact'])} / {f(b['plan_exact'])}",
                        f"{f(vals['orsft'])} / {f(vals['osft'])}", f(vals["rsft"]), f(vals["sft"]), f"{vals['gain']:+.3f}",
-                       f(vals.get("pmix")), f"{vals['pgain']:+.3f}" if "pgain" in vals else "-",
                        *(f(a["sr_family"][x], 2) for x in FAMILIES)))
     ms = lambda xs, sign="": (f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} "
                               f"(s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})")
@@ -1026,9 +1020,6 @@ def five_seeds():
             f"{ms(cols['rsft'])}, SFT only {ms(cols['sft'])}; paired RSFT - SFT {ms(cols['gain'], '+')}, higher at {sum(g > 0 for g in cols['gain'])} of {len(seeds)} seeds. With the oracle "
             f"actor: RSFT {ms(cols['orsft'])}, SFT only {ms(cols['osft'])}. EVLP RSFT per family: "
             + ", ".join(f"{x} {statistics.mean(v):.2f}" for x, v in fam.items()) + "."]
-    if len(cols["pmix"]) == len(seeds):
-        out[-1] += (f" The mixed-goal policy on the same planners: {ms(cols['pmix'])}, paired against the default's "
-                    f"{ms(cols['pgain'], '+')}, higher at {sum(g > 0 for g in cols['pgain'])} of {len(seeds)} seeds.")
     return out
 
 
