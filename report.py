@@ -656,6 +656,18 @@ def tokenizer_weighting(r):
                             "at 1 and 20, and at 20 with the softer entropy temperature.")
 
 
+def tokenizer_kernel(r):
+    return tokenizer_budget(r, "Would an encoder that sees its neighbours separate more patches?", "tokenizer_kernel.json",
+                            "The same measurements and machine as the capacity screen (session 44), on runs/" + r["run"] + "'s demos "
+                            "(the default config at seed 0; its tokenizer, the `run` row, is the main job's): 400-step runs of "
+                            "the default tokenizer and of its encoder with 3 x 3 instead of 1 x 1 convolutions "
+                            "(`tok_enc_kernel=3`: each token's bits then depend on the neighbouring patches too; the "
+                            "planner's spatial encoder is this encoder), alone and with the softer entropy temperature. "
+                            "`codes / patches` can exceed 1 here: one patch gets different codes in different surroundings. Reading: "
+                            "the neighbours cost 3.8 dB at 400 steps, and 3.0 dB with the softer temperature (23.36 against "
+                            "that temperature's 26.32 in the screen above), at every family: a patch's code no longer names the patch, "
+                            "so the decoder sees more codes with less meaning each. The 1 x 1 default stays.")
+
 def semantic_steps(r):
     out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
            "The semantic encoder trained alone on the default run's demos from the pipeline's initialization at that seed, "
@@ -1293,7 +1305,7 @@ def soak(r):
 def best_tokenizers():
     """The highest held-out PSNR of any tokenizer variant trained alone: at the default's 2,000 steps, and at any budget."""
     rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json",
-                                         "tokenizer_capacity.json", "tokenizer_weighting.json")
+                                         "tokenizer_capacity.json", "tokenizer_weighting.json", "tokenizer_kernel.json")
             for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]
     best = lambda rs: max(rs, key=lambda r: r[2]["psnr"])
     at_default = [r for r in rows if r[2]["tok_steps"] == 2000]
@@ -1476,7 +1488,7 @@ def report():
                                         LANGUAGE_POLICY), "language_policy.json"),
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
-               section(tokenizer_weighting, "tokenizer_weighting.json"),
+               section(tokenizer_weighting, "tokenizer_weighting.json"), section(tokenizer_kernel, "tokenizer_kernel.json"),
                section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))
