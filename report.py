@@ -1035,6 +1035,40 @@ def five_seeds():
     return out
 
 
+ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (`python evlp.py ablations_lr1e3 --seeds 3,4 "
+                  "--systems E_wo_fdm --out results/ablations_lr1e3_s34.json`, then the same with D_wo_idm), each from its "
+                  "seed's A_full demos, tokenizer, semantic encoder and policy, with its own pretraining, SFT and RSFT, as at "
+                  "seeds 0-2 (`results/ablations_lr1e3.json`). Each ablation against A_full (today's default, the five-seed "
+                  "section above) seed for seed: SR, the paired difference, the words alone (oracle actor) and the closed-loop "
+                  "subgoals' PSNR.")
+
+
+def ablations_five_seeds():
+    """Each ablation with at least four seeds in the two ablation files, paired seed for seed with A_full."""
+    tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
+    if None in tables:
+        return []
+    runs = {k: v for t in tables for k, v in t["runs"].items()}
+    seeds = lambda k: sorted(int(s.split("/seed")[1]) for s in runs if s.split("/")[0] == k and f"A_full/{s.split('/')[1]}" in runs)
+    systems = [k for k in sorted({k.split("/")[0] for k in runs}) if k not in ("A_full", "F_wo_rl") and len(seeds(k)) >= 4]
+    if not systems:
+        return []
+    ms = lambda xs, sign="": (f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} "
+                              f"(s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})")
+    out = ["### The ablations with seeds 3 and 4 added (`results/ablations_lr1e3.json`, `results/ablations_lr1e3_s34.json`)",
+           ABLATIONS_FIVE, "", header("system", "seeds", "SR per seed (A_full)", "SR", "paired - A_full", "below A at",
+                                      "oracle-actor SR (A_full)", "subgoal PSNR (A_full)")]
+    for k in systems:
+        ss = seeds(k)
+        a, b = [runs[f"A_full/seed{s}"] for s in ss], [runs[f"{k}/seed{s}"] for s in ss]
+        gain = [y["sr_mean"] - x["sr_mean"] for x, y in zip(a, b)]
+        mean = lambda rs, get: statistics.mean(get(r) for r in rs)
+        out.append(row(k, ",".join(map(str, ss)), " / ".join(f"{y['sr_mean']:.3f} ({x['sr_mean']:.3f})" for x, y in zip(a, b)),
+                       ms([y["sr_mean"] for y in b]), ms(gain, "+"), f"{sum(g < 0 for g in gain)} of {len(ss)}",
+                       f"{mean(b, lambda r: r['oracle_actor']['sr_mean']):.3f} ({mean(a, lambda r: r['oracle_actor']['sr_mean']):.3f})",
+                       f"{mean(b, lambda r: r['psnr']):.2f} ({mean(a, lambda r: r['psnr']):.2f})"))
+    return out
+
 def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
     """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished);
     `before`: the field's value in runs saved before it existed (its default then); `policy`: also the policy's
@@ -1406,6 +1440,7 @@ def report():
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
              five_seeds(),
+             ablations_five_seeds(),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_S0), BENCH)]
