@@ -668,6 +668,7 @@ def tokenizer_kernel(r):
                             "that temperature's 26.32 in the screen above), at every family: a patch's code no longer names the patch, "
                             "so the decoder sees more codes with less meaning each. The 1 x 1 default stays.")
 
+
 def semantic_steps(r):
     out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
            "The semantic encoder trained alone on the default run's demos from the pipeline's initialization at that seed, "
@@ -1040,7 +1041,9 @@ ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (
                   "seed's A_full demos, tokenizer, semantic encoder and policy, with its own pretraining, SFT and RSFT, as at "
                   "seeds 0-2 (`results/ablations_lr1e3.json`). Each ablation against A_full (today's default, the five-seed "
                   "section above) seed for seed: SR, the paired difference, the words alone (oracle actor) and the closed-loop "
-                  "subgoals' PSNR.")
+                  "subgoals' PSNR. Reading: without the FDM the words are the full model's and the imagined subgoals are "
+                  "worse, and SR falls at every seed; without the IDM the words are a little worse and the subgoals a "
+                  "little better, and SR is within the seeds' spread.")
 
 
 def ablations_five_seeds():
@@ -1049,7 +1052,8 @@ def ablations_five_seeds():
     if None in tables:
         return []
     runs = {k: v for t in tables for k, v in t["runs"].items()}
-    seeds = lambda k: sorted(int(s.split("/seed")[1]) for s in runs if s.split("/")[0] == k and f"A_full/{s.split('/')[1]}" in runs)
+    seeds = lambda k: sorted(int(key.split("/seed")[1]) for key in runs   # the seeds where k and A_full both finished
+                             if key.split("/")[0] == k and "A_full/" + key.split("/")[1] in runs)
     systems = [k for k in sorted({k.split("/")[0] for k in runs}) if k not in ("A_full", "F_wo_rl") and len(seeds(k)) >= 4]
     if not systems:
         return []
@@ -1068,6 +1072,7 @@ def ablations_five_seeds():
                        f"{mean(b, lambda r: r['oracle_actor']['sr_mean']):.3f} ({mean(a, lambda r: r['oracle_actor']['sr_mean']):.3f})",
                        f"{mean(b, lambda r: r['psnr']):.2f} ({mean(a, lambda r: r['psnr']):.2f})"))
     return out
+
 
 def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
     """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished);
