@@ -963,12 +963,14 @@ RETRY_PGEN = (
     "with both rules: +0.006 +- 0.001). None of this is in the paper, and the default keeps it all off.")
 RETRY_PMIX = (
     "The policy trained on half true frames, half subgoals (the mixed-goal section above) also leaves the table alone "
-    "where unsure (0.31-0.39 of the failed episodes' steps move nothing, against 0.16-0.23 for the default policy and "
-    "0.40-0.49 on subgoals alone), and the rules gain less than with the subgoal-only policy: both together +0.011 +- "
-    "0.003 (0.147 / 0.169 / 0.189, 0.168 +- 0.017), against +0.020 there. Paired over the default's greedy SR the "
-    "mixed-goal policy with both rules gains +0.023 +- 0.004 and the subgoal-only one +0.028 +- 0.003: the subgoal-only "
-    "policy's extra no-ops are worth more to the rules than the mixed policy's better single-step accuracy is to greedy "
-    "execution. Three seeds; the differences between these options are each within about one binomial standard error.")
+    "where unsure (0.31-0.42 of the failed episodes' steps move nothing, against 0.16-0.23 for the default policy and "
+    "0.40-0.49 on subgoals alone), and the rules gain less than with the subgoal-only policy: both together +0.012 +- "
+    "0.004 over five seeds, up at each (0.147 / 0.169 / 0.189 / 0.145 / 0.141, 0.158 +- 0.018; seeds 3 and 4 added in "
+    "session 44), against +0.020 there (three seeds). Paired over the default's greedy SR the mixed-goal policy with "
+    "both rules gains +0.024 +- 0.003 at five seeds (+0.023 +- 0.004 at seeds 0-2) and the subgoal-only one +0.028 +- "
+    "0.003 at three: the subgoal-only policy's extra no-ops are worth more to the rules than the mixed policy's better "
+    "single-step accuracy is to greedy execution. The differences between these options are each within about one "
+    "binomial standard error.")
 STEP_ERRORS_PMIX = (
     "Reading, against the two sections above (the same planners): mixing does part of what training on subgoals was "
     "meant to do. Where the words are exact, the mixed-goal policy raises progress at 0.630 of the steps with its "
