@@ -1118,7 +1118,10 @@ RETRY_READING = ("With the learned multimodal policy, what fails is not being st
                  "planner's words lose episodes by repeating an unexecutable plan, and the learned policy, which follows the "
                  "subgoal image, does not suffer from it. Sampling the policy's pick instead (`pick`, session 42) cuts the "
                  "steps that move nothing about as much (0.227 / 0.172 / 0.161 -> 0.184 / 0.143 / 0.131) and moves SR by "
-                 "+0.003 +- 0.002; both rules together +0.006 +- 0.001 (0.131 / 0.154 / 0.169). The pipeline and the tables "
+                 "+0.003 +- 0.002; both rules together +0.006 +- 0.001 (0.131 / 0.154 / 0.169). Seeds 3 and 4 (session 44, the "
+                 "learned policy only): greedy 0.119 / 0.116 with 0.26 / 0.23 of the failed episodes' steps moving nothing, "
+                 "both rules 0.131 / 0.126; over the five seeds retry +0.005 +- 0.003, pick +0.003 +- 0.002, both +0.008 +- "
+                 "0.003, up at each seed. The pipeline and the tables "
                  "keep the greedy rule (the paper states none; `System(retry=True)` and `retry_pick=True` are the options).")
 
 
