@@ -1000,12 +1000,22 @@ FIVE_SEEDS = ("Session 43 added seeds 3 and 4 to the ablation table's A_full (to
               "error at these rates is ~0.011 per run.")
 
 
+def ablation_runs_lr1e3():
+    """The ablation table's runs at today's default, seeds 0-2 and 3-4 in one dict ("system/seedS" -> row), or None."""
+    tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
+    return None if None in tables else {k: v for t in tables for k, v in t["runs"].items()}
+
+
+def mean_std_se(xs, sign=""):
+    """Per-seed values as mean +- std and the standard error of the mean."""
+    return f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} (s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})"
+
+
 def five_seeds():
     """Today's default (EVLP RSFT) and its SFT-only control at seeds 0-4, seed for seed."""
-    tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
-    if None in tables:
+    runs = ablation_runs_lr1e3()
+    if runs is None:
         return []
-    runs = {k: v for t in tables for k, v in t["runs"].items()}
     seeds = [s for s, n in enumerate(DEFAULT_RUNS)
              if f"A_full/seed{s}" in runs and f"F_wo_rl/seed{s}" in runs and load(f"pipeline_{n}.json")]
     if len(seeds) < 4:
@@ -1029,11 +1039,9 @@ def five_seeds():
         out.append(row(s, f(p["stages"]["tokenizer"]["psnr"], 2), f"{f(a['plan_exact'])} / {f(b['plan_exact'])}",
                        f"{f(vals['orsft'])} / {f(vals['osft'])}", f(vals["rsft"]), f(vals["sft"]), f"{vals['gain']:+.3f}",
                        *(f(a["sr_family"][x], 2) for x in FAMILIES)))
-    ms = lambda xs, sign="": (f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} "
-                              f"(s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})")
     out += ["", f"Over the {len(seeds)} seeds (mean +- std; s.e.: the standard error of the mean): EVLP RSFT "
-            f"{ms(cols['rsft'])}, SFT only {ms(cols['sft'])}; paired RSFT - SFT {ms(cols['gain'], '+')}, higher at {sum(g > 0 for g in cols['gain'])} of {len(seeds)} seeds. With the oracle "
-            f"actor: RSFT {ms(cols['orsft'])}, SFT only {ms(cols['osft'])}. EVLP RSFT per family: "
+            f"{mean_std_se(cols['rsft'])}, SFT only {mean_std_se(cols['sft'])}; paired RSFT - SFT {mean_std_se(cols['gain'], '+')}, higher at {sum(g > 0 for g in cols['gain'])} of {len(seeds)} seeds. With the oracle "
+            f"actor: RSFT {mean_std_se(cols['orsft'])}, SFT only {mean_std_se(cols['osft'])}. EVLP RSFT per family: "
             + ", ".join(f"{x} {statistics.mean(v):.2f}" for x, v in fam.items()) + "."]
     return out
 
@@ -1050,17 +1058,14 @@ ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (
 
 def ablations_five_seeds():
     """Each ablation with at least four seeds in the two ablation files, paired seed for seed with A_full."""
-    tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
-    if None in tables:
+    runs = ablation_runs_lr1e3()
+    if runs is None:
         return []
-    runs = {k: v for t in tables for k, v in t["runs"].items()}
     seeds = lambda k: sorted(int(key.split("/seed")[1]) for key in runs   # the seeds where k and A_full both finished
                              if key.split("/")[0] == k and "A_full/" + key.split("/")[1] in runs)
     systems = [k for k in sorted({k.split("/")[0] for k in runs}) if k not in ("A_full", "F_wo_rl") and len(seeds(k)) >= 4]
     if not systems:
         return []
-    ms = lambda xs, sign="": (f"{statistics.mean(xs):{sign}.3f} +- {statistics.pstdev(xs):.3f} "
-                              f"(s.e. {statistics.stdev(xs) / len(xs) ** 0.5:.3f})")
     out = ["### The ablations with seeds 3 and 4 added (`results/ablations_lr1e3.json`, `results/ablations_lr1e3_s34.json`)",
            ABLATIONS_FIVE, "", header("system", "seeds", "SR per seed (A_full)", "SR", "paired - A_full", "below A at",
                                       "oracle-actor SR (A_full)", "subgoal PSNR (A_full)")]
@@ -1070,7 +1075,7 @@ def ablations_five_seeds():
         gain = [y["sr_mean"] - x["sr_mean"] for x, y in zip(a, b)]
         mean = lambda rs, get: statistics.mean(get(r) for r in rs)
         out.append(row(k, ",".join(map(str, ss)), " / ".join(f"{y['sr_mean']:.3f} ({x['sr_mean']:.3f})" for x, y in zip(a, b)),
-                       ms([y["sr_mean"] for y in b]), ms(gain, "+"), f"{sum(g < 0 for g in gain)} of {len(ss)}",
+                       mean_std_se([y["sr_mean"] for y in b]), mean_std_se(gain, "+"), f"{sum(g < 0 for g in gain)} of {len(ss)}",
                        f"{mean(b, lambda r: r['oracle_actor']['sr_mean']):.3f} ({mean(a, lambda r: r['oracle_actor']['sr_mean']):.3f})",
                        f"{mean(b, lambda r: r['psnr']):.2f} ({mean(a, lambda r: r['psnr']):.2f})"))
     return out
