@@ -1081,6 +1081,49 @@ def ablations_five_seeds():
     return out
 
 
+TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`python evlp.py table1_lr1e3 --seeds S --systems X "
+               "--out results/table1_lr1e3_s34.json`, one system and seed per call), each from its seed's default run (the "
+               "ablation table's A_full: the same config) as at seeds 0-2; EVLP RSFT and SFT at seeds 3 and 4 are the ablation "
+               "table's A_full and F_wo_rl (their configs). SR per family and mean +- std over the seeds each system has; "
+               "each system against EVLP RSFT seed for seed (paired difference, and at how many seeds it is below).")
+
+
+def table1_runs_lr1e3():
+    """Table 1's runs at today's default, seeds 0-4 ("system/seedS" -> row): seeds 0-2 and the other systems' seeds 3-4
+    from the two table-1 files, EVLP RSFT / SFT at seeds 3-4 from the ablation file (A_full / F_wo_rl), or None."""
+    t0, t34, abl = load("table1_lr1e3.json"), load("table1_lr1e3_s34.json"), load("ablations_lr1e3_s34.json")
+    if None in (t0, t34, abl):
+        return None
+    same = {"A_full": "evlp_rsft", "F_wo_rl": "evlp_sft"}
+    runs = {**t0["runs"], **t34["runs"]}
+    runs.update({f"{same[k.split('/')[0]]}/{k.split('/')[1]}": v for k, v in abl["runs"].items() if k.split("/")[0] in same})
+    return runs
+
+
+def table1_five_seeds():
+    """Table 1 at today's default over every seed each system has (up to five), paired with EVLP RSFT."""
+    runs = table1_runs_lr1e3()
+    if runs is None:
+        return []
+    systems = list(load("table1_lr1e3.json")["systems"])
+    seeds = {s: sorted(int(k.split("/seed")[1]) for k in runs if k.split("/")[0] == s) for s in systems}
+    out = ["### Table 1 with seeds 3 and 4 added (`results/table1_lr1e3.json`, `results/table1_lr1e3_s34.json`, "
+           "`results/ablations_lr1e3_s34.json`)", TABLE1_FIVE, "",
+           header("system", "seeds", *FAMILIES, "mean SR", "oracle-actor SR", "paired - EVLP RSFT", "below at")]
+    for s in systems:
+        rs = [runs[f"{s}/seed{i}"] for i in seeds[s]]
+        fam = [f"{statistics.mean(r['sr_family'][x] for r in rs):.2f} +- {statistics.pstdev([r['sr_family'][x] for r in rs]):.2f}"
+               for x in FAMILIES]
+        oracle = [r["oracle_actor"]["sr_mean"] for r in rs if "oracle_actor" in r]
+        both = [i for i in seeds[s] if f"evlp_rsft/seed{i}" in runs]
+        gain = [runs[f"{s}/seed{i}"]["sr_mean"] - runs[f"evlp_rsft/seed{i}"]["sr_mean"] for i in both]
+        paired = "-" if s == "evlp_rsft" else mean_std_se(gain, "+")
+        below = "-" if s == "evlp_rsft" else f"{sum(g < 0 for g in gain)} of {len(gain)}"
+        out.append(row(s, ",".join(map(str, seeds[s])), *fam, mean_std_se([r["sr_mean"] for r in rs]),
+                       pm(oracle) if oracle else "-", paired, below))
+    return out
+
+
 def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
     """Two configs that differ in one Config `field`, seed for seed on one machine (the pairs that finished);
     `before`: the field's value in runs saved before it existed (its default then); `policy`: also the policy's
@@ -1455,6 +1498,7 @@ def report():
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
              five_seeds(),
+             table1_five_seeds(),
              ablations_five_seeds(),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
