@@ -1121,7 +1121,12 @@ def table1_five_seeds():
         below = "-" if s == "evlp_rsft" else f"{sum(g < 0 for g in gain)} of {len(gain)}"
         out.append(row(s, ",".join(map(str, seeds[s])), *fam, mean_std_se([r["sr_mean"] for r in rs]),
                        pm(oracle) if oracle else "-", paired, below))
-    return out
+    order = sorted(systems, key=lambda s: -statistics.mean(runs[f"{s}/seed{i}"]["sr_mean"] for i in seeds[s]))
+    steps = []
+    for hi, lo in zip(order, order[1:]):   # is each system ahead of the next one down at every seed both have?
+        gain = [runs[f"{hi}/seed{i}"]["sr_mean"] - runs[f"{lo}/seed{i}"]["sr_mean"] for i in seeds[hi] if i in seeds[lo]]
+        steps.append(f"{hi} - {lo} {statistics.mean(gain):+.3f} (higher at {sum(g > 0 for g in gain)} of {len(gain)})")
+    return out + ["", "Each system against the next one down by mean SR, paired over the seeds both have: " + "; ".join(steps) + "."]
 
 
 def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
