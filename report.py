@@ -1419,6 +1419,8 @@ def targets():
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "table1_lr1e3", "ablations", "budget", "vision", "dagger")}
     t1 = tables["table1_lr1e3"]   # table 1 at the default config
+    t1_runs = table1_runs_lr1e3() or {}
+    t1_seeds = {s: sum(k.split("/")[0] == s for k in t1_runs) for s in (t1["systems"] if t1 and t1_runs else ())}
     older = [(label, n, (tables[n] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")) for label, n in (
         ("at the planner's peak LR 2e-3, the default until session 27", "table1_b12"),
         ("on the batch-24 schedule, the default until session 22", "table1"))]   # earlier defaults' table 1
@@ -1461,6 +1463,9 @@ def targets():
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
         ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
          if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1_lr1e3.json"),
+        *([("... with seeds 3 and 4 added (session 45, the five-seed table below)", ">= 3",
+            ", ".join(f"{s} {n}" for s, n in t1_seeds.items()), ok(min(t1_seeds.values()) >= 3),
+            "table1_lr1e3{,_s34}.json, ablations_lr1e3_s34.json")] if t1_seeds else []),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
         *([(f"... best trained alone at {label} (`{name}`, not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
