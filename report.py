@@ -1086,7 +1086,7 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
                "ablation table's A_full: the same config) as at seeds 0-2; EVLP RSFT and SFT at seeds 3 and 4 are the ablation "
                "table's A_full and F_wo_rl (their configs). SR per family and mean +- std over the seeds each system has; "
                "each system against EVLP RSFT seed for seed (paired difference, and at how many seeds it is below). Reading: "
-               "every baseline is below EVLP RSFT at each seed; EVLP-AR's words are as good as EVLP's (oracle actor) and "
+               "every system but EVLP SFT is below EVLP RSFT at each seed; EVLP-AR's words are as good as EVLP's (oracle actor) and "
                "its subgoal images are not (19.5-19.6 dB at seeds 3-4 against EVLP RSFT's 22.5-22.7); the "
                "three lowest systems lie within 0.007 of each other and change places from seed to seed.")
 
