@@ -1053,7 +1053,9 @@ ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (
                   "section above) seed for seed: SR, the paired difference, the words alone (oracle actor) and the closed-loop "
                   "subgoals' PSNR. Reading: without the FDM the words are the full model's and the imagined subgoals are "
                   "worse, and SR falls at every seed; without the IDM the words are a little worse and the subgoals a "
-                  "little better, and SR is within the seeds' spread.")
+                  "little better, and SR is within the seeds' spread. Session 45 added RL only (`--systems G_rl_only`, 319-323 s "
+                  "per seed: it shares A_full's pretraining and policy) the same way: with no SFT term it writes no right "
+                  "words (plan exact 0.000, oracle actor 0.000 at every seed) and SR falls at every seed.")
 
 
 def ablations_five_seeds():
