@@ -1105,13 +1105,18 @@ def table1_runs_lr1e3():
     return runs
 
 
+def seeds_of(runs, system):
+    """The seeds a system has in a {"system/seedS": row} dict, sorted."""
+    return sorted(int(k.split("/seed")[1]) for k in runs if k.split("/")[0] == system)
+
+
 def table1_five_seeds():
     """Table 1 at today's default over every seed each system has (up to five), paired with EVLP RSFT."""
     runs = table1_runs_lr1e3()
     if runs is None:
         return []
     systems = list(load("table1_lr1e3.json")["systems"])
-    seeds = {s: sorted(int(k.split("/seed")[1]) for k in runs if k.split("/")[0] == s) for s in systems}
+    seeds = {s: seeds_of(runs, s) for s in systems}
     out = ["### Table 1 with seeds 3 and 4 added (`results/table1_lr1e3.json`, `results/table1_lr1e3_s34.json`, "
            "`results/ablations_lr1e3_s34.json`)", TABLE1_FIVE, "",
            header("system", "seeds", *FAMILIES, "mean SR", "oracle-actor SR", "paired - EVLP RSFT", "below at")]
@@ -1425,7 +1430,7 @@ def targets():
     tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "table1_lr1e3", "ablations", "budget", "vision", "dagger")}
     t1 = tables["table1_lr1e3"]   # table 1 at the default config
     t1_runs = table1_runs_lr1e3() or {}
-    t1_seeds = {s: sum(k.split("/")[0] == s for k in t1_runs) for s in (t1["systems"] if t1 and t1_runs else ())}
+    t1_seeds = {s: len(seeds_of(t1_runs, s)) for s in (t1["systems"] if t1 and t1_runs else ())}
     older = [(label, n, (tables[n] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")) for label, n in (
         ("at the planner's peak LR 2e-3, the default until session 27", "table1_b12"),
         ("on the batch-24 schedule, the default until session 22", "table1"))]   # earlier defaults' table 1

@@ -1420,7 +1420,6 @@ def test_torchrun_two_cpu_ranks_train_every_stage_with_identical_weights(tmp_pat
     assert 0 <= m["eval"]["sr_mean"] <= 1
 
 
-
 def test_readme_and_results_tables_are_what_report_py_makes_from_results_files():
     """Every generated number in README.md / RESULTS.md comes from results/*.json: the blocks between the markers
     equal `python report.py`'s output now (a results file changed without `python report.py --write` fails here)."""
