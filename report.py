@@ -1055,7 +1055,12 @@ ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (
                   "worse, and SR falls at every seed; without the IDM the words are a little worse and the subgoals a "
                   "little better, and SR is within the seeds' spread. Session 45 added RL only (`--systems G_rl_only`, 319-323 s "
                   "per seed: it shares A_full's pretraining and policy) the same way: with no SFT term it writes no right "
-                  "words (plan exact 0.000, oracle actor 0.000 at every seed) and SR falls at every seed.")
+                  "words (plan exact 0.000, oracle actor 0.000 at every seed) and SR falls at every seed. Session 46 added w/o Se "
+                  "and w/o En (`--systems C_wo_se`, then `B_wo_en`, 1,471-1,535 s per seed: their own pretraining, SFT and RSFT, "
+                  "A_full's policy) the same way: without the semantic encoder the words are worse (oracle actor 0.070 vs "
+                  "0.125) and the subgoals about as good, and SR falls at every seed, at seed 4 by most (0.040 vs 0.116; its "
+                  "closed-loop subgoals' dynamic reward -1.96 against A_full's -0.86); "
+                  "without the spatial encoder both are worse (oracle actor 0.020, subgoals 20.4 dB) and SR falls at every seed.")
 
 
 def ablations_five_seeds():
