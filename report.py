@@ -309,7 +309,8 @@ FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), seeds 0-2 (sessions 34-
               "plan exact; at seeds 3 and 4 both are those rows, reused whole); only the decoded-reference RSFT is new. ")
 COMPRESS_LR1E3 = ("At today's default config (peak LR 1e-3), from each seed's default run (`ablations_lr1e3_s<seed>_A_full`, the "
                   "ablation table's A_full, which is also the dynamic-reward row, reused whole; seed 2's rows were written in "
-                  "session 34 by the one-seed command of that day and rewritten, equal, from its runs). ")
+                  "session 34 by the one-seed command of that day and rewritten, equal, from its runs; seeds 3 and 4 added in session 46, "
+                  "`--seeds 3` then `--seeds 4`). ")
 W3_AT = ("Trained from session 22's default (3% semantic warmup, `runs/default_semwarm3`) by the command above at "
          "commit 93542d8 (`git checkout 93542d8`; its runs renamed with `semwarm3`). ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
