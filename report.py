@@ -1064,13 +1064,17 @@ ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (
                   "without the spatial encoder both are worse (oracle actor 0.020, subgoals 20.4 dB) and SR falls at every seed.")
 
 
+def seeds_of(runs, system):
+    """The seeds a system has in a {"system/seedS": row} dict, sorted."""
+    return sorted(int(k.split("/seed")[1]) for k in runs if k.split("/")[0] == system)
+
+
 def ablations_five_seeds():
     """Each ablation with at least four seeds in the two ablation files, paired seed for seed with A_full."""
     runs = ablation_runs_lr1e3()
     if runs is None:
         return []
-    seeds = lambda k: sorted(int(key.split("/seed")[1]) for key in runs   # the seeds where k and A_full both finished
-                             if key.split("/")[0] == k and "A_full/" + key.split("/")[1] in runs)
+    seeds = lambda k: [s for s in seeds_of(runs, k) if f"A_full/seed{s}" in runs]   # where k and A_full both finished
     systems = [k for k in sorted({k.split("/")[0] for k in runs}) if k not in ("A_full", "F_wo_rl") and len(seeds(k)) >= 4]
     if not systems:
         return []
@@ -1109,11 +1113,6 @@ def table1_runs_lr1e3():
     runs = {**t0["runs"], **t34["runs"]}
     runs.update({f"{same[k.split('/')[0]]}/{k.split('/')[1]}": v for k, v in abl["runs"].items() if k.split("/")[0] in same})
     return runs
-
-
-def seeds_of(runs, system):
-    """The seeds a system has in a {"system/seedS": row} dict, sorted."""
-    return sorted(int(k.split("/seed")[1]) for k in runs if k.split("/")[0] == system)
 
 
 def table1_five_seeds():
