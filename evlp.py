@@ -50,6 +50,8 @@ class Config:
     seed: int = 0                   # torch / numpy seed (data seeds follow envs.collect's even/odd rule)
     device: str = "cpu"             # cpu | cuda | mps
     threads: int = 2                # torch CPU threads
+    amp: bool = False               # not in the paper: bfloat16 autocast in the training steps, weights kept float32 (the
+                                    # pipeline 1.16x faster on an AVX-512 BF16 CPU, RESULTS.md; other rounding)
     episodes: int = 200             # training demos per task (even seeds from 0)
     image_size: int = 64            # rendered frame side in pixels
     # LFQ tokenizer (Sec. 2.1)
@@ -1029,7 +1031,7 @@ def to_tensors(demos):
 
 
 def to_u8(t):                                   # (B, 3, S, S) in [0, 1] -> (B, S, S, 3) uint8
-    return (t.permute(0, 2, 3, 1).cpu().numpy() * 255).round().astype(np.uint8)
+    return (t.permute(0, 2, 3, 1).float().cpu().numpy() * 255).round().astype(np.uint8)
 
 
 def batch_of(D, idx, device="cpu"):
@@ -1063,17 +1065,17 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
                 "use_spatial", "ar", "maskgit_steps", "query_from_image", "query_locality", "copy_logit"),
     "policy": ("image_size", "policy_width", "policy_coords"),
 }
-_PRETRAIN = ("seed", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
+_PRETRAIN = ("seed", "amp", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
              "caption_weight", "train_spatial", "grid_pos_init", "maskgit_steps")
 _SFT = (*_PRETRAIN, "sft_steps", "plan_text")   # each planner stage continues from the one before it
 _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
-    "tokenizer": ("seed", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
+    "tokenizer": ("seed", "amp", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
                   "commit_weight", "fg_weight"),
-    "semantic": ("seed", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
+    "semantic": ("seed", "amp", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
     "planner_dagger": (*_LAST, "dagger_steps"),
-    "policy": ("seed", "episodes", "batch", "policy_steps", "goal_dropout", "policy_goal"),   # tables share it
+    "policy": ("seed", "amp", "episodes", "batch", "policy_steps", "goal_dropout", "policy_goal"),   # tables share it
 }
 
 
@@ -1215,7 +1217,8 @@ def _loop(module, steps, lr, desc, step_fn, cfg, clip=1.0, probe=None, warmup=0.
             curve.append((step, probe()))
         for g in opt.param_groups:
             g["lr"] = cosine_lr(step, steps, lr, warmup)
-        loss = net(step)
+        with torch.autocast(torch.device(cfg.device).type, dtype=torch.bfloat16, enabled=cfg.amp):
+            loss = net(step)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         if clip:

@@ -213,6 +213,17 @@ BENCH_AMD = ("Session 24's default run (`python evlp.py --name default_amd24`) o
 BENCH_INTEL = ("Session 14's `python evlp.py bench` on the Intel Xeon (AVX-512), the README's bench until session 27, timed "
                "with the old protocol: each variant in its own calls (best of 3, AR once), the sweeps in separate calls "
                "minutes apart. The Intel machine has not been lent since, so it has not been timed again.")
+CPU_KINDS = (("pipeline_default.json", "AVX2"), ("pipeline_default_amd47.json", "AVX-512"),
+             ("pipeline_default_amp_amd47.json", "AVX-512, `--amp true`"))   # today's default at seed 0 on two AMD kinds
+CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC @ 2596 MHz with AVX-512 and its "
+                   "BF16 instructions (the README's runs used one @ 2445 MHz with AVX2 only), and trained today's default "
+                   "at seed 0 on it from scratch twice, one run after the other with nothing else running: as it is, "
+                   "`python evlp.py --name default_amd47`, and with every training step under bfloat16 autocast, "
+                   "`python evlp.py --name default_amp_amd47 --amp true` (not in the paper, not the default: the weights "
+                   "and the optimizer stay float32, held-out measurements and evaluation run in float32). The first row "
+                   "is the README's main job, the same config and seed on the AVX2 host. ")
+BENCH_AMD47 = ("Session 47's bench on the AVX-512 AMD host, with the weights of `python evlp.py --name default_amd47` "
+               "(the section above), timed as the README's bench (one set of interleaved rounds).")
 PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr 2e-3`) with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
                  "below, started at 6), seed 0, AMD EPYC (session 25); its collect, tokenizer and semantic stages copied "
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
@@ -1407,6 +1418,34 @@ def bench(r, name="bench.json", title="Sampling efficiency and throughput", intr
             + ", ".join(f"{a} {b:.0f}" for a, b in r["train_samples_per_s"].items()) + f". Peak RSS {r['peak_rss_mb']:.0f} MB."]
 
 
+def cpu_kinds():
+    """Today's default at seed 0 on the AVX2 and the AVX-512 AMD hosts, and with bfloat16 autocast on the latter."""
+    runs = [(label, load(name), name) for name, label in CPU_KINDS]
+    if not all(r for _, r, _ in runs):
+        return []
+    stages = [k for k in runs[0][1]["seconds"] if k != "total"]
+    out = ["### The main job on another CPU kind, and bfloat16 autocast (`results/"
+           + "`, `results/".join(n for n, _ in CPU_KINDS) + "`)", CPU_KINDS_INTRO, "",
+           header("run", "machine", *stages, "total s", "tokenizer PSNR", "plan exact", "subgoal PSNR", *FAMILIES, "SR")]
+    for label, r, _ in runs:
+        st, ev = r["stages"], r["eval"]
+        out.append(row(label, machine(r).split(",")[0], *[f"{r['seconds'][k]:.0f}" for k in stages],
+                       f"**{r['seconds']['total']:.0f}**", f(st["tokenizer"]["psnr"], 2), f(st["planner_rsft"]["plan_exact"]),
+                       f(ev["psnr"], 2), *[f(ev["sr_family"][x], 2) for x in FAMILIES], f(ev["sr_mean"])))
+    (_, a, _), (_, b, _), (_, c, _) = runs
+    speed = ", ".join(f"{k} {b['seconds'][k] / c['seconds'][k]:.2f}x" for k in stages
+                      if k.startswith(("tokenizer", "semantic", "planner", "policy")))
+    out += ["", f"The same config and seed on the other kernels is another run, as another seed would be: the tokenizer "
+            f"{f(a['stages']['tokenizer']['psnr'], 2)} -> {f(b['stages']['tokenizer']['psnr'], 2)} dB, SR {f(a['eval']['sr_mean'])} "
+            f"-> {f(b['eval']['sr_mean'])} (five seeds on the AVX2 host: the README's five-seed section). The AVX-512 host "
+            f"takes {b['seconds']['total']:.0f} s against {a['seconds']['total']:.0f}. bfloat16 autocast makes its training "
+            f"stages faster by {speed}, {c['seconds']['total']:.0f} s in all ({b['seconds']['total'] / c['seconds']['total']:.2f}x), "
+            f"still over the 1,200 s target; with it the run gets SR {f(c['eval']['sr_mean'])} (tokenizer "
+            f"{f(c['stages']['tokenizer']['psnr'], 2)} dB): one run each, so what bfloat16 does to SR lies within the "
+            "seeds' spread and is not measured here."]
+    return out
+
+
 def soak(r):
     return [f"### Soak: `{r['command']}` (`results/soak.json`): the quick pipeline {len(r['runs'])} times in one process",
             "Seconds " + " / ".join(f"{x['seconds']:.0f}" for x in r["runs"]) + "; RSS after each run "
@@ -1461,6 +1500,11 @@ def targets():
             ok(again["seconds"]["total"] <= 1200), "pipeline_default_amd31.json")] if again else []),
         *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
             ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
+        *[(f"... {label} (`{r['command']}`{extra})", "<= 1200 s", f"{r['seconds']['total']:.0f} s",
+            ok(r["seconds"]["total"] <= 1200), name) for name, r, label, extra in (
+            (n, load(n), l, x) for n, l, x in (
+                ("pipeline_default_amd47.json", "on the AMD EPYC @ 2596 MHz with AVX-512, session 47", ""),
+                ("pipeline_default_amp_amd47.json", "there with bfloat16 autocast", ", not the default"))) if r],
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
@@ -1472,6 +1516,10 @@ def targets():
         *([("... today's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
             "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
             ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
+        *[("... today's default at seed 0 on the AVX-512 AMD host, session 47 (`" + r47["command"] + "`: other kernels, "
+           "another run)", "(same)", f"{r47['eval']['sr_mean']:.3f} (lowest family {min(r47['eval']['sr_family'].values()):.2f})",
+           ok(r47["eval"]["sr_mean"] >= 0.9 and min(r47["eval"]["sr_family"].values()) >= 0.8), "pipeline_default_amd47.json")
+          for r47 in [load("pipeline_default_amd47.json")] if r47],
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
@@ -1498,6 +1546,9 @@ def targets():
         ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), BENCH),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), BENCH),
+        *[("... on the AVX-512 AMD host, session 47 (`" + b47["command"] + "`)", ">= 20x", f"{b47['ar_over_onepass_8']:.1f}x "
+           f"({b47['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b47["ar_over_onepass_8"] >= 20),
+           "bench_default_amd47.json") for b47 in [load("bench_default_amd47.json")] if b47],
         *([("... AR drawing the 8 one after another, as table 6 does (42.64 s = 8 x 5.33 s)", ">= 20x",
             f"{b['ar_sequential_over_onepass_8']:.1f}x", ok(b["ar_sequential_over_onepass_8"] >= 20), BENCH)]
           if "ar_sequential_over_onepass_8" in b else []),
@@ -1576,6 +1627,9 @@ def report():
                                           PIPELINE_MASKGIT_S1), "pipeline_maskgit8_s1.json"),
                section(lambda r: pipeline(r, "pipeline_maskgit8_s2.json", "MaskGIT-style decoding at seed 2",
                                           PIPELINE_MASKGIT_S2), "pipeline_maskgit8_s2.json"),
+               cpu_kinds(),
+               section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
+                       "bench_default_amd47.json"),
                section(profile_flops, "profile_flops.json"),
                section(lambda r: bench(r, BENCH_AMD24, "Sampling cost with session 24's default weights (the README's bench in "
                                        "sessions 27-38)", BENCH_AMD), BENCH_AMD24),

@@ -996,6 +996,25 @@ def test_loss_trace_is_deterministic_for_a_seed_and_a_probe_leaves_it_alone(part
     assert probed[0] == plain[0] and [s for s, _ in probed[1]] == [0, 2, 4, 6, 8, 10, 12, 14, 16]
 
 
+def test_amp_runs_training_steps_in_bfloat16_and_keeps_float32_weights(parts):
+    """--amp true: the convolutions of a training step compute in bfloat16 under autocast, the weights and their
+    updates stay float32, and the loss trace differs from float32's (other rounding) yet stays finite."""
+    cfg, D, tok, sem = parts
+    def trace(amp):
+        torch.manual_seed(0)
+        t, seen = evlp.Tokenizer(cfg), []
+        t.decoder[0].register_forward_hook(lambda m, i, o: seen.append(o.dtype))
+        draw = evlp._sampler(len(D["x_t"]), 8, 0)
+        losses, _ = evlp._loop(t, 6, 1e-3, "t", lambda s: evlp.tokenizer_loss(t, D["x_t"][draw()], cfg)[0],
+                               evlp.replace(cfg, amp=amp))
+        return losses, set(seen), {p.dtype for p in t.parameters()}
+    (fp32, seen32, w32), (bf16, seen16, w16) = trace(False), trace(True)
+    assert seen32 == {torch.float32} and seen16 == {torch.bfloat16}
+    assert w32 == w16 == {torch.float32}
+    assert np.isfinite(bf16).all() and bf16 != fp32
+    assert "amp" in evlp.train_fields("tokenizer") and "amp" in evlp.train_fields("planner_sft")
+
+
 class _RandomTextSystem(evlp.System):
     def act(self, frames, instructions, still=None):
         rng = np.random.default_rng(len(frames))
