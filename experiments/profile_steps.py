@@ -183,7 +183,8 @@ def main():
         res["bf16_autocast"][name] = {
             "tokenizer_step_s": seconds(train_step(t, autocast(lambda: evlp.tokenizer_loss(t, x, cfg)[0], dtype))),
             "sft_step_s": seconds(train_step(model, autocast(lambda: evlp.sft_loss(model, b)[0], dtype))),
-            "decode_8_ms": 1000 * seconds(autocast(lambda: t.decode(ids), dtype), n=30)}
+            "decode_8_ms": 1000 * seconds(autocast(lambda: t.decode(ids), dtype), n=30),
+            "sft_top_ops": top_ops(train_step(model, autocast(lambda: evlp.sft_loss(model, b)[0], dtype)), n=10)}
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     json.dump(res, open(args.out, "w"), indent=1)
     print(json.dumps(res, indent=1))
