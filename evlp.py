@@ -50,8 +50,8 @@ class Config:
     seed: int = 0                   # torch / numpy seed (data seeds follow envs.collect's even/odd rule)
     device: str = "cpu"             # cpu | cuda | mps
     threads: int = 2                # torch CPU threads
-    amp: bool = False               # not in the paper: bfloat16 autocast in the training steps, weights kept float32 (the
-                                    # pipeline 1.16x faster on an AVX-512 BF16 CPU, RESULTS.md; other rounding)
+    amp: bool = False               # not in the paper: bfloat16 autocast in the training steps, weights and attention kept
+                                    # float32 (the pipeline 1.44x faster on an AVX-512 BF16 CPU, RESULTS.md; other rounding)
     episodes: int = 200             # training demos per task (even seeds from 0)
     image_size: int = 64            # rendered frame side in pixels
     # LFQ tokenizer (Sec. 2.1)
@@ -313,7 +313,8 @@ class Attention(nn.Module):
             if "k" in cache:
                 k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
             cache["k"], cache["v"] = k, v
-        y = F.scaled_dot_product_attention(q, k, v, attn_mask=mask)
+        with torch.autocast(x.device.type, enabled=False):   # --amp: the CPU attention backward is slow in bfloat16
+            y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), attn_mask=mask)
         return self.proj(y.transpose(1, 2).reshape(B, T, C))
 
 

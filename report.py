@@ -219,9 +219,10 @@ CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC
                    "BF16 instructions (the README's runs used one @ 2445 MHz with AVX2 only), and trained today's default "
                    "at seed 0 on it from scratch twice, one run after the other with nothing else running: as it is, "
                    "`python evlp.py --name default_amd47`, and with every training step under bfloat16 autocast, "
-                   "`python evlp.py --name default_amp_amd47 --amp true` (not in the paper, not the default: the weights "
-                   "and the optimizer stay float32, held-out measurements and evaluation run in float32). The first row "
-                   "is the README's main job, the same config and seed on the AVX2 host. ")
+                   "`python evlp.py --name default_amp_amd47 --amp true` (not in the paper, not the default: the weights, "
+                   "the optimizer and attention stay float32, held-out measurements and evaluation run in float32; the "
+                   "first version, attention in bfloat16 too, took 1,947 s: RESULTS.md, \"Where the time goes\"). The "
+                   "first row is the README's main job, the same config and seed on the AVX2 host. ")
 BENCH_AMD47 = ("Session 47's bench on the AVX-512 AMD host, with the weights of `python evlp.py --name default_amd47` "
                "(the section above), timed as the README's bench (one set of interleaved rounds).")
 PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr 2e-3`) with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "

@@ -998,7 +998,8 @@ def test_loss_trace_is_deterministic_for_a_seed_and_a_probe_leaves_it_alone(part
 
 def test_amp_runs_training_steps_in_bfloat16_and_keeps_float32_weights(parts):
     """--amp true: the convolutions of a training step compute in bfloat16 under autocast, the weights and their
-    updates stay float32, and the loss trace differs from float32's (other rounding) yet stays finite."""
+    updates stay float32, and the loss trace differs from float32's (other rounding) yet stays finite; the planner's
+    attention stays float32."""
     cfg, D, tok, sem = parts
     def trace(amp):
         torch.manual_seed(0)
@@ -1013,6 +1014,14 @@ def test_amp_runs_training_steps_in_bfloat16_and_keeps_float32_weights(parts):
     assert w32 == w16 == {torch.float32}
     assert np.isfinite(bf16).all() and bf16 != fp32
     assert "amp" in evlp.train_fields("tokenizer") and "amp" in evlp.train_fields("planner_sft")
+    # the planner: its linear layers in bfloat16, attention in float32 (the CPU attention backward is slow in bf16)
+    model, seen = evlp.EVLP(evlp.replace(cfg, amp=True), tok, sem), {}
+    model.blocks[0].attn.proj.register_forward_hook(lambda m, i, o: seen.update(attention=i[0].dtype))
+    model.blocks[0].mlp[0].register_forward_hook(lambda m, i, o: seen.update(mlp=o.dtype))
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        loss = evlp.sft_loss(model, evlp.batch_of(D, torch.arange(4)))[0]
+    loss.backward()
+    assert seen == {"attention": torch.float32, "mlp": torch.bfloat16} and torch.isfinite(loss)
 
 
 class _RandomTextSystem(evlp.System):
