@@ -217,7 +217,7 @@ CPU_KINDS = (("pipeline_default.json", "AVX2"), ("pipeline_default_amd47.json", 
              ("pipeline_default_amp_amd47.json", "AVX-512, `--amp true`"))   # today's default at seed 0 on two AMD kinds
 CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC @ 2596 MHz with AVX-512 and its "
                    "BF16 instructions (the README's runs used one @ 2445 MHz with AVX2 only), and trained today's default "
-                   "at seed 0 on it from scratch twice, one run after the other with nothing else running: as it is, "
+                   "at seed 0 on it from scratch, one run after the other with nothing else running: as it is, "
                    "`python evlp.py --name default_amd47`, and with every training step under bfloat16 autocast, "
                    "`python evlp.py --name default_amp_amd47 --amp true` (not in the paper, not the default: the weights, "
                    "the optimizer and attention stay float32, held-out measurements and evaluation run in float32; the "
@@ -1421,19 +1421,19 @@ def bench(r, name="bench.json", title="Sampling efficiency and throughput", intr
 
 def cpu_kinds():
     """Today's default at seed 0 on the AVX2 and the AVX-512 AMD hosts, and with bfloat16 autocast on the latter."""
-    runs = [(label, load(name), name) for name, label in CPU_KINDS]
-    if not all(r for _, r, _ in runs):
+    runs = [(label, load(name)) for name, label in CPU_KINDS]
+    if not all(r for _, r in runs):
         return []
     stages = [k for k in runs[0][1]["seconds"] if k != "total"]
     out = ["### The main job on another CPU kind, and bfloat16 autocast (`results/"
            + "`, `results/".join(n for n, _ in CPU_KINDS) + "`)", CPU_KINDS_INTRO, "",
            header("run", "machine", *stages, "total s", "tokenizer PSNR", "plan exact", "subgoal PSNR", *FAMILIES, "SR")]
-    for label, r, _ in runs:
+    for label, r in runs:
         st, ev = r["stages"], r["eval"]
         out.append(row(label, machine(r).split(",")[0], *[f"{r['seconds'][k]:.0f}" for k in stages],
                        f"**{r['seconds']['total']:.0f}**", f(st["tokenizer"]["psnr"], 2), f(st["planner_rsft"]["plan_exact"]),
                        f(ev["psnr"], 2), *[f(ev["sr_family"][x], 2) for x in FAMILIES], f(ev["sr_mean"])))
-    (_, a, _), (_, b, _), (_, c, _) = runs
+    (_, a), (_, b), (_, c) = runs
     speed = ", ".join(f"{k} {b['seconds'][k] / c['seconds'][k]:.2f}x" for k in stages
                       if k.startswith(("tokenizer", "semantic", "planner", "policy")))
     out += ["", f"The same config and seed on the other kernels is another run, as another seed would be: the tokenizer "
@@ -1502,10 +1502,10 @@ def targets():
         *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
             ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
         *[(f"... {label} (`{r['command']}`{extra})", "<= 1200 s", f"{r['seconds']['total']:.0f} s",
-            ok(r["seconds"]["total"] <= 1200), name) for name, r, label, extra in (
-            (n, load(n), l, x) for n, l, x in (
-                ("pipeline_default_amd47.json", "on the AMD EPYC @ 2596 MHz with AVX-512, session 47", ""),
-                ("pipeline_default_amp_amd47.json", "there with bfloat16 autocast", ", not the default"))) if r],
+           ok(r["seconds"]["total"] <= 1200), name)
+          for name, label, extra in (("pipeline_default_amd47.json", "on the AMD EPYC @ 2596 MHz with AVX-512, session 47", ""),
+                                     ("pipeline_default_amp_amd47.json", "there with bfloat16 autocast", ", not the default"))
+          for r in [load(name)] if r],
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
