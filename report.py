@@ -221,7 +221,7 @@ CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC
                    "`python evlp.py --name default_amd47`, and with every training step under bfloat16 autocast, "
                    "`python evlp.py --name default_amp_amd47 --amp true` (not in the paper, not the default: the weights, "
                    "the optimizer and attention stay float32, held-out measurements and evaluation run in float32; the "
-                   "first version, attention in bfloat16 too, took 1,947 s: RESULTS.md, \"Where the time goes\"). The "
+                   "first version, c348156's, attention in bfloat16 too, took 1,947 s: RESULTS.md, \"Where the time goes\"). The "
                    "first row is the README's main job, the same config and seed on the AVX2 host. ")
 BENCH_AMD47 = ("Session 47's bench on the AVX-512 AMD host, with the weights of `python evlp.py --name default_amd47` "
                "(the section above), timed as the README's bench (one set of interleaved rounds).")
@@ -1485,6 +1485,7 @@ def targets():
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
     quick, loc, intel = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json"), load("pipeline_default_intel.json")
     again = load("pipeline_default_amd31.json")   # the same config and seed from scratch in session 31, another AMD host
+    amd47, amp47, bench47 = (load(f"{n}_amd47.json") for n in ("pipeline_default", "pipeline_default_amp", "bench_default"))
     same = again is not None and again["stages"] == st and again["eval"] == ev
     today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # today's default config at seeds 0, 1, 2
     today = today if all(today) else []
@@ -1501,11 +1502,11 @@ def targets():
             ok(again["seconds"]["total"] <= 1200), "pipeline_default_amd31.json")] if again else []),
         *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
             ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
-        *[(f"... {label} (`{r['command']}`{extra})", "<= 1200 s", f"{r['seconds']['total']:.0f} s",
-           ok(r["seconds"]["total"] <= 1200), name)
-          for name, label, extra in (("pipeline_default_amd47.json", "on the AMD EPYC @ 2596 MHz with AVX-512, session 47", ""),
-                                     ("pipeline_default_amp_amd47.json", "there with bfloat16 autocast", ", not the default"))
-          for r in [load(name)] if r],
+        *([(f"... on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
+            f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
+        *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
+            f"{amp47['seconds']['total']:.0f} s", ok(amp47["seconds"]["total"] <= 1200), "pipeline_default_amp_amd47.json")]
+          if amp47 else []),
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
             ok(quick["seconds"]["total"] <= 120), "pipeline_quick.json")] if quick else []),
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
@@ -1517,10 +1518,10 @@ def targets():
         *([("... today's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
             "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
             ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
-        *[("... today's default at seed 0 on the AVX-512 AMD host, session 47 (`" + r47["command"] + "`: other kernels, "
-           "another run)", "(same)", f"{r47['eval']['sr_mean']:.3f} (lowest family {min(r47['eval']['sr_family'].values()):.2f})",
-           ok(r47["eval"]["sr_mean"] >= 0.9 and min(r47["eval"]["sr_family"].values()) >= 0.8), "pipeline_default_amd47.json")
-          for r47 in [load("pipeline_default_amd47.json")] if r47],
+        *([(f"... today's default at seed 0 on the AVX-512 AMD host, session 47 (`{amd47['command']}`: other kernels, "
+            "another run)", "(same)", f"{amd47['eval']['sr_mean']:.3f} (lowest family {min(amd47['eval']['sr_family'].values()):.2f})",
+            ok(amd47["eval"]["sr_mean"] >= 0.9 and min(amd47["eval"]["sr_family"].values()) >= 0.8), "pipeline_default_amd47.json")]
+          if amd47 else []),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
@@ -1547,9 +1548,9 @@ def targets():
         ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), BENCH),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), BENCH),
-        *[("... on the AVX-512 AMD host, session 47 (`" + b47["command"] + "`)", ">= 20x", f"{b47['ar_over_onepass_8']:.1f}x "
-           f"({b47['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b47["ar_over_onepass_8"] >= 20),
-           "bench_default_amd47.json") for b47 in [load("bench_default_amd47.json")] if b47],
+        *([(f"... on the AVX-512 AMD host, session 47 (`{bench47['command']}`)", ">= 20x", f"{bench47['ar_over_onepass_8']:.1f}x "
+            f"({bench47['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(bench47["ar_over_onepass_8"] >= 20),
+            "bench_default_amd47.json")] if bench47 else []),
         *([("... AR drawing the 8 one after another, as table 6 does (42.64 s = 8 x 5.33 s)", ">= 20x",
             f"{b['ar_sequential_over_onepass_8']:.1f}x", ok(b["ar_sequential_over_onepass_8"] >= 20), BENCH)]
           if "ar_sequential_over_onepass_8" in b else []),
