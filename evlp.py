@@ -734,6 +734,14 @@ def idm_loss(model, b):
     return _lm_loss(act, b["act"])
 
 
+def idm_logprob(model, x_t, x_next, act):
+    """log P(a | x_t, x_{t+1}) per row (B,): Eq. 1's likelihood of the words `act` (B, L) given a frame pair."""
+    act_in = torch.cat([torch.full_like(act[:, :1], VOCAB.bos), act[:, :-1]], 1)
+    logits, _ = model([x_t, x_next], _task(len(x_t), "<idm>", x_t.device), act_in=act_in, want_image=False)
+    logp = F.log_softmax(logits.float(), -1).gather(-1, act[..., None]).squeeze(-1)   # (B, L)
+    return (logp * (act != VOCAB.pad)).sum(1)
+
+
 def fdm_loss(model, b):
     """Eq. 2, forward dynamics: the image tokens of x_{t+1} given x_t and the action."""
     known = maskgit_training_known(model, b)
@@ -1486,17 +1494,54 @@ def policy_metrics(pol, V, cfg):
 # ----------------------------------------------------------------------------- closed-loop evaluation (Sec. 3)
 
 
+@torch.no_grad()
+def subgoal_candidates(model, tok, x, instr, act, k, temperature=1.0):
+    """Not in the paper: K candidate subgoal images from ONE pass given the words `act` (B, L): the argmax image and
+    K - 1 samples at `temperature`, decoded. (B, K, 3, S, S); a verifying System executes the best-scored one."""
+    act_in = torch.cat([torch.full_like(act[:, :1], VOCAB.bos), act[:, :-1]], 1)
+    _, logits = model([x], _task(len(x), "<plan>", x.device), instr, act_in)        # (B, N, S, C), as plan() gives
+    ids = onepass_sample(logits / temperature, k)[0]                                 # (B, K, N, S)
+    ids[:, 0] = logits.argmax(-1)                                                    # the greedy image competes too
+    cand = tok.decode(targets_to_ids(ids.flatten(0, 1), model.cfg))                  # (B*K, 3, S, S)
+    return cand.view(len(x), k, *cand.shape[1:])
+
+
+def idm_scores(model, x, cand, act):
+    """Each candidate's log P(act | x_t, candidate) under the model's own IDM (Eq. 1). (B, K)"""
+    B, K = cand.shape[:2]
+    return idm_logprob(model, x.repeat_interleave(K, 0), cand.flatten(0, 1), act.repeat_interleave(K, 0)).view(B, K)
+
+
+def consensus_scores(x, cand):
+    """Minimum Bayes risk with Algorithm 1 as the utility: each candidate's mean dynamic reward against the other
+    K - 1 candidates as the reference (the move most samples agree on; no true next frame needed). (B, K)"""
+    x_t, gen = to_u8(x), to_u8(cand.flatten(0, 1)).reshape(*cand.shape[:2], *x.shape[2:], 3)
+    K = gen.shape[1]
+    return torch.tensor([[np.mean([dynamic_reward(x_t[r], gen[r, j], gen[r, m]) for m in range(K) if m != j])
+                          for j in range(K)] for r in range(len(x_t))])
+
+
 class System:
     """A planner (or none) plus an actor; `act` is all the evaluation loop sees of it.
     actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor).
     retry (not in the paper): where the last step moved nothing, the planner samples its plan instead of repeating
     the argmax, which sees the same frame and would give the same plan again. retry_pick (not in the paper): there
-    the learned policy samples its pick from its heatmap instead (with retry too: both)."""
+    the learned policy samples its pick from its heatmap instead (with retry too: both). verify = K > 1 (not in the
+    paper; words and images only): the subgoal is the best of K one-pass candidates (`subgoal_candidates`, samples at
+    verify_temperature) by `verify_by`: "idm" (the planner's own IDM, `idm_scores`) or "consensus"
+    (`consensus_scores`), instead of the argmax image."""
+    SCORERS = {"idm": lambda self, x, cand, act: idm_scores(self.planner, x, cand, act),
+               "consensus": lambda self, x, cand, act: consensus_scores(x, cand)}
 
     def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False,
-                 retry_pick=False):
+                 retry_pick=False, verify=0, verify_temperature=1.0, verify_by="idm"):
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
         self.text, self.image, self.retry, self.retry_pick, self.calls = text, image, retry, retry_pick, 0
+        if verify > 1 and not (text and image and planner is not None and not planner.cfg.ar):
+            raise ValueError("verify needs a one-pass planner that writes words and images")
+        if verify_by not in self.SCORERS:
+            raise ValueError(f"verify_by {verify_by!r}: choose from {', '.join(self.SCORERS)}")
+        self.verify, self.verify_temperature, self.verify_by = verify if verify > 1 else 0, verify_temperature, verify_by
 
     @classmethod
     def of_run(cls, cfg, tok, planner, policy, **options):
@@ -1509,12 +1554,13 @@ class System:
         """frames (B, S, S, 3) uint8, instructions list[str], still (B,) bool (the last step moved nothing) ->
         texts or None, subgoals (B,S,S,3) or None, pick/place (B, 2) arrays or None (the oracle actor grounds
         the texts itself)."""
-        if not ((self.retry or self.retry_pick) and still is not None and still.any()):
+        stuck = (self.retry or self.retry_pick) and still is not None and still.any()
+        if not (stuck or self.verify):
             return self._act(frames, instructions)
         self.calls += 1
-        with torch.random.fork_rng(devices=[]):   # retry's samples: the same for a rerun, the caller's RNG untouched
+        with torch.random.fork_rng(devices=[]):   # the samples: the same for a rerun, the caller's RNG untouched
             torch.manual_seed(self.cfg.seed * 100003 + self.calls)
-            return self._act(frames, instructions, torch.as_tensor(still, device=self.cfg.device))
+            return self._act(frames, instructions, torch.as_tensor(still, device=self.cfg.device) if stuck else None)
 
     def _act(self, frames, instructions, resample=None):
         dev = self.cfg.device
@@ -1523,13 +1569,17 @@ class System:
         texts = subgoals = act = None
         goal_img, words = x, instr
         if self.planner is not None:
-            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image,
+            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image and not self.verify,
                                          resample=resample if self.retry else None)
             if act is not None:
                 texts = [VOCAB.decode(a) for a in act.tolist()]
                 words = act
             if ids is not None:
                 goal_img = self.tok.decode(targets_to_ids(ids[:, 0], self.cfg))
+            if self.verify:
+                cand = subgoal_candidates(self.planner, self.tok, x, instr, act, self.verify, self.verify_temperature)
+                goal_img = cand[torch.arange(len(x)), self.SCORERS[self.verify_by](self, x, cand, act).argmax(1)]
+            if ids is not None or self.verify:
                 subgoals = to_u8(goal_img)
         if self.actor == "oracle":
             return texts, subgoals, None, None

@@ -1152,6 +1152,52 @@ def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     assert np.array_equal(picky[0][3][~still], runs[0][3][~still])
 
 
+def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy_words(parts):
+    """idm_logprob is Eq. 1's log-likelihood (a naive per-word loop agrees); subgoal_candidates' first candidate is
+    plan()'s argmax image; consensus_scores is each candidate's mean reward against the others (a naive loop);
+    System(verify=K) keeps the greedy words, executes the best-scored candidate by either scorer, and draws the same
+    samples on a rerun; verify refuses planners that cannot give K one-pass images, and unknown scorers."""
+    cfg, D, tok, sem = parts
+    torch.manual_seed(4)
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(5))
+    act, ids = model.plan(b["x_t"], b["instr"], k=1, greedy=True, text=True)
+    lp = evlp.idm_logprob(model, b["x_t"], b["x_next"], act)
+    logits, _ = model([b["x_t"], b["x_next"]], evlp._task(5, "<idm>", "cpu"),
+                      act_in=torch.cat([torch.full((5, 1), evlp.VOCAB.bos), act[:, :-1]], 1), want_image=False)
+    naive = [sum(torch.log_softmax(logits[r, i], -1)[w].item() for i, w in enumerate(act[r].tolist())
+                 if w != evlp.VOCAB.pad) for r in range(5)]
+    assert np.allclose(lp.detach().numpy(), naive, atol=1e-4)
+    cand = evlp.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
+    assert cand.shape == (5, 4, 3, 64, 64)
+    assert torch.allclose(cand[:, 0], tok.decode(evlp.targets_to_ids(ids[:, 0], cfg)))
+    assert not torch.equal(cand[:, 1], cand[:, 0])   # the samples differ from the argmax image
+    with torch.no_grad():
+        idm = evlp.idm_scores(model, b["x_t"], cand, act)
+        assert torch.allclose(idm[:, 2], evlp.idm_logprob(model, b["x_t"], cand[:, 2], act))
+    mbr = evlp.consensus_scores(b["x_t"], cand)
+    x_t, gen = evlp.to_u8(b["x_t"]), [evlp.to_u8(cand[:, j]) for j in range(4)]
+    assert np.isclose(mbr[3, 1].item(), np.mean([evlp.dynamic_reward(x_t[3], gen[1][3], gen[m][3]) for m in (0, 2, 3)]))
+    frames, instr = evlp.to_u8(b["x_t"]), [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
+    pol = evlp.Policy(cfg, "multimodal").eval()
+    greedy = evlp.System("g", cfg, tok, model, pol).act(frames, instr)
+    for by in ("idm", "consensus"):
+        runs = [evlp.System("v", cfg, tok, model, pol, verify=4, verify_by=by).act(frames, instr) for _ in range(2)]
+        assert runs[0][0] == greedy[0] and np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
+        with torch.random.fork_rng(devices=[]):   # the system's own seeded draw, scored here again
+            torch.manual_seed(cfg.seed * 100003 + 1)
+            cand = evlp.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
+        with torch.no_grad():
+            score = evlp.idm_scores(model, b["x_t"], cand, act) if by == "idm" else evlp.consensus_scores(b["x_t"], cand)
+        assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), score.argmax(1)])), by
+    with pytest.raises(ValueError, match="one-pass planner"):
+        evlp.System("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem), pol, verify=4)
+    with pytest.raises(ValueError, match="one-pass planner"):
+        evlp.System("v", cfg, tok, model, pol, text=False, verify=4)
+    with pytest.raises(ValueError, match="verify_by"):
+        evlp.System("v", cfg, tok, model, pol, verify=4, verify_by="vibes")
+
+
 def test_dagger_record_relabels_reached_states_with_the_oracle_step_and_its_frame():
     """The first state a system reaches is the reset scene, so its relabelled row is the demo's first transition
     for that seed: same frame, the oracle's words and pick/place, and the frame that step gives."""

@@ -155,7 +155,9 @@ def main():
     ap.add_argument("--out", default="results/step_errors.json")
     args = ap.parse_args()
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
-    res.update(command="python " + " ".join(sys.argv), machine=evlp.machine(),
+    command = "python " + " ".join(sys.argv)
+    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added runs
+    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine(),
                classes={"words": WORDS, "pick": PICKS, "outcome": OUTCOMES})
     for run in args.runs.split(","):
         if run not in res["runs"]:
