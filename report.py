@@ -1272,7 +1272,8 @@ def step_errors(r, name="step_errors.json", title="What each step of a failed ep
     def cells(s):
         return [*(f(s["words"][c]) for c in cls["words"]), f(s["words_gain"]), *(f(s["pick"][c]) for c in cls["pick"]),
                 *(f(s["outcome"][c]) for c in cls["outcome"])]
-    out = [f"### {title}: `{r['command']}` (`results/{name}`)",
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    out = [f"### {title}: {commands} (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Every step of the pipeline's own closed-loop evaluation (greedy "
            "planner, the run's multimodal policy, 50 episodes per task), set beside what its words would have done. "
            "Words: the oracle's next step (`exact`), another step that raises progress (`valid`), a groundable step that "
@@ -1447,25 +1448,53 @@ def cpu_kinds():
     return out
 
 
-AMP_SEEDS = (("default_amd47", "float32", 0), ("default_s1_amd48", "float32", 1), ("default_amp_amd47", "`--amp true`", 0),
-             ("default_amp_s1_amd48", "`--amp true`", 1), ("default_amp_s2_amd48", "`--amp true`", 2))   # all on the AVX-512 AMD
+AMP_SEEDS = (("default_amd47", "float32", 0), ("default_s1_amd48", "float32", 1), ("default_s2_amd48", "float32", 2),
+             ("default_amp_amd47", "`--amp true`", 0), ("default_amp_s1_amd48", "`--amp true`", 1),
+             ("default_amp_s2_amd48", "`--amp true`", 2))   # all on the AVX-512 AMD
 AMP_SEEDS_INTRO = ("Session 48, on the same AVX-512 AMD host as session 47, trained today's default with `--amp true` at seeds "
                    "1 and 2 (`python evlp.py --name default_amp_sS_amd48 --amp true --seed S`) and without it at seed 1 "
-                   "(`python evlp.py --name default_s1_amd48 --seed 1`), one run after the other with nothing else running; "
-                   "each run's words were then executed by the oracle actor (`python experiments/oracle_actor.py --runs "
-                   + ",".join(n for n, *_ in AMP_SEEDS) + " --out results/oracle_actor_amd48.json`), which splits an SR into "
-                   "the words and their execution, and each closed-loop step was classified (`python experiments/step_errors.py "
-                   "--runs " + ",".join(n for n, *_ in AMP_SEEDS) + " --out results/step_errors_amd48.json`, the section "
-                   "below). `no-op`: the share of the failed episodes' steps that moved nothing.")
+                   "(`python evlp.py --name default_s1_amd48 --seed 1`); session 49 added float32 at seed 2 (`python evlp.py "
+                   "--name default_s2_amd48 --seed 2`, while the VM ran slow: its tokenizer stage took 534 s, the seed-1 "
+                   "run's 311 s). One run after the other with nothing else running; each run's words were then executed by "
+                   "the oracle actor (`python experiments/oracle_actor.py --runs <runs> --out results/oracle_actor_amd48.json`, "
+                   "the five session-48 runs in one call, default_s2_amd48 in a second), which splits an SR into the words "
+                   "and their execution, and each closed-loop step was classified (`python experiments/step_errors.py`, the "
+                   "section below). `no-op`: the share of the failed episodes' steps that moved nothing.")
+
+VERIFY_INTRO = ("The one-pass head gives K subgoal images for the price of one, and closed loop executes only the argmax "
+                "image. Given the words, the argmax image and K - 1 samples at a temperature compete (`evlp.subgoal_candidates`), "
+                "scored without the true next frame by the run's own IDM (Eq. 1: log P(words | x_t, candidate), `idm`), "
+                "by the IDM of the same run's weights after pretraining, before SFT (`idm_pretrain`), or by the candidates' "
+                "consensus: each one's mean dynamic reward against the other K - 1 as the reference (minimum Bayes risk, "
+                "`consensus`). Session 49, the six AVX-512 runs of today's default (float32 and `--amp true`, seeds 0-2); "
+                "temperatures were compared on the held-out demo transitions only, the test episodes ran at the one chosen.")
+VERIFY_READING = (
+    "Reading: after pretraining the IDM reads x_{t+1}: the true next frame explains the true words better than x_t "
+    "itself in 0.79-0.84 of the held-out transitions and better than another transition's next frame in 0.72-0.84. SFT "
+    "erases it: afterwards the words are likelier with the frame where nothing moved than with the true one (the true "
+    "frame wins in only 0.32-0.39), and another transition's next frame does nearly as well as the true one (0.52-0.68); "
+    "RSFT leaves it there. SFT trains the plan task alone (Eq. 3), so the pretraining's IDM is forgotten, which agrees "
+    "with table 3's w/o IDM row (no effect on SR). As a scorer neither IDM helps: the final one's pick is the argmax "
+    "image's reward on average (-0.008 +- 0.018 at temperature 0.5), the pretraining weights' a little below (-0.021 +- "
+    "0.041); telling a real move from none is not telling a good sample from a poor one. The consensus pick is above the "
+    "argmax image at every run held out (+0.098 +- 0.028 at temperature 0.5, +0.075 +- 0.048 at 1, so 0.5 ran closed "
+    "loop), at 0.08-0.14 dB less PSNR; the best of K by the true reward (-0.109 to -0.222 against the argmax image's "
+    "-0.397 to -0.624) shows how much a perfect scorer would find among the 8. Closed loop the consensus gains nothing "
+    "measurable: +0.001 +- 0.003 over the six runs (above at 4 of 6), sort up in all six and matching down in five "
+    "(rounded family SRs), subgoal PSNR 0.02-0.07 dB below greedy. In closed loop the words are wrong in most failed "
+    "steps (exact in 0.151-0.198 of them, the step-class sections), and a better image of a wrong step cannot help; "
+    "whether the policy already finds in the argmax image what the consensus pick adds, where the words are right, "
+    "was not measured. Scoring the 8 candidates pairwise took ~7-8 minutes per run's evaluation (its progress bars) "
+    "against the pipeline's 71-109 s eval stage. The pipeline and the tables keep the argmax image (`System(verify=0)`).")
 
 AMD48_GROUPS = [(label, [n for n, l, _ in AMP_SEEDS if l == label]) for label in ("float32", "`--amp true`")]
 STEP_ERRORS_AMD48 = (
-    "Reading: the words are alike in every run (exact in 0.160-0.198 of the failed episodes' steps, words that would "
-    "raise progress 0.289-0.339). What separates the two low runs (float32 at seed 0, SR 0.104; autocast at seed 1, 0.076) "
-    "from the other three (0.137-0.149) is a missed pick: the policy picked nothing in 0.380 / 0.423 of their failed "
-    "episodes' steps against 0.157-0.228, and those steps moved nothing in 0.392 / 0.445 against 0.183-0.252. Where the "
-    "words are exact, the generated subgoal raised progress in 0.368 / 0.327 of those two runs' steps and in 0.484-0.565 "
-    "in the others', the tokenized true next frame in 0.823 / 0.853 against 0.805-0.888 (each run's `exact_words` in the "
+    "Reading: the words are alike in every run (exact in 0.151-0.198 of the failed episodes' steps, words that would "
+    "raise progress 0.280-0.339). What separates the two low runs (float32 at seed 0, SR 0.104; autocast at seed 1, 0.076) "
+    "from the other four (0.137-0.159) is a missed pick: the policy picked nothing in 0.380 / 0.423 of their failed "
+    "episodes' steps against 0.138-0.228, and those steps moved nothing in 0.392 / 0.445 against 0.160-0.252. Where the "
+    "words are exact, the generated subgoal raised progress in 0.368 / 0.327 of those two runs' steps and in 0.484-0.583 "
+    "in the others', the tokenized true next frame in 0.823 / 0.853 against 0.801-0.888 (each run's `exact_words` in the "
     "file): the spread between runs is the subgoal images', with either dtype. The cross pairs below say the same: SR "
     "follows the planner, not the policy (`python experiments/swap_policy.py --a <run>/planner_rsft.pt,<run>/policy_multimodal.pt "
     "--b ...` over each seed's two runs, which share the demos: a low run's planner with the other run's policy 0.097 / "
@@ -1510,6 +1539,62 @@ def amp_seeds():
     return out
 
 
+def verify_subgoals(r, name="verify_subgoals.json"):
+    """Best of K one-pass subgoal images by a scorer that does not see the true next frame (experiments/verify_subgoals.py)."""
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    runs = r["runs"]
+    stages = ("planner_pretrain", "planner_sft", "planner_rsft")
+    out = [f"### Can the planner pick the best of its K subgoal images? {commands} (`results/{name}`)",
+           f"Measured on {machine(r)}. Not in the paper. {VERIFY_INTRO}", "",
+           "Does the IDM read x_{t+1}? How often log P(true words | x_t, true next frame) beats the same with x_t as the "
+           "next frame / with another held-out transition's next frame, after each planner stage (256 held-out "
+           "transitions):", "", header("run", *(s.replace("planner_", "") for s in stages))]
+    for run, v in runs.items():
+        st = v["idm_reads_next_frame"]
+        out.append(row(run, *(f"{f(st[s]['true_beats_copy_x_t'], 2)} / {f(st[s]['true_beats_other_next'], 2)}" for s in stages)))
+    keys = sorted({k for v in runs.values() for k in v if k.startswith("heldout_")})
+    scorers = ("idm", "idm_pretrain", "consensus")
+    out += ["", "Held out, the true words: mean dynamic reward (PSNR in dB) of the argmax image, of one sample, of each "
+            "scorer's pick among the K candidates (`keeps`: how often it picks the argmax image) and of the best of K by "
+            "the true reward:", "",
+            header("run", "K, temperature", "argmax", "a sample", *(f"{s} pick (keeps)" for s in scorers), "best of K")]
+    for run, v in runs.items():
+        for k in keys:
+            if k in v:
+                h = v[k]
+                out.append(row(run, f"{h['k']}, {h['temperature']:g}", f"{f(h['argmax']['reward'])} ({f(h['argmax']['psnr'], 2)})",
+                               f"{f(h['sample_mean']['reward'])} ({f(h['sample_mean']['psnr'], 2)})",
+                               *(f"{f(h[s]['reward'])} ({f(h[s]['psnr'], 2)}, {f(h[s]['keeps_argmax'], 2)})" for s in scorers),
+                               f"{f(h['best_of_k_by_true_reward']['reward'])} ({f(h['best_of_k_by_true_reward']['psnr'], 2)})"))
+    for k in keys:
+        gain = {s: [v[k][s]["reward"] - v[k]["argmax"]["reward"] for v in runs.values() if k in v] for s in scorers}
+        out.append("")
+        out.append(f"{k}: each scorer's pick minus the argmax image, paired over {len(gain['idm'])} runs: "
+                   + ", ".join(f"{s} {statistics.mean(g):+.3f} +- {statistics.pstdev(g):.3f} (above at "
+                               f"{sum(x > 0 for x in g)} of {len(g)})" for s, g in gain.items()) + ".")
+    loops = sorted({k for v in runs.values() for k in v if k.startswith("loop_")})
+    if loops:
+        out += ["", "Closed loop, the pipeline's test episodes (50 per task), the run's multimodal policy:", "",
+                header("run", "system", *FAMILIES, "SR", "subgoal PSNR", "no-op")]
+        for run, v in runs.items():
+            if not any(k in v for k in loops):
+                continue
+            ev = (load(f"pipeline_{run}.json") or {}).get("eval", {})
+            out.append(row(run, "greedy (the pipeline's)", *[f(v["pipeline_sr_family"][x], 2) for x in FAMILIES],
+                           f(v["pipeline_sr"]), f(ev.get("psnr"), 2), f(ev.get("noop_failed"), 2)))
+            for k in loops:
+                if k in v:
+                    e = v[k]
+                    out.append(row(run, f"`{k}`", *[f(e["sr_family"][x], 2) for x in FAMILIES], f(e["sr_mean"]),
+                                   f(e["psnr"], 2), f(e.get("noop_failed"), 2)))
+        for k in loops:
+            d = [v[k]["sr_mean"] - v["pipeline_sr"] for v in runs.values() if k in v]
+            out.append("")
+            out.append(f"`{k}` minus greedy, paired over {len(d)} runs: {statistics.mean(d):+.3f} +- "
+                       f"{statistics.pstdev(d):.3f} (above at {sum(x > 0 for x in d)} of {len(d)}).")
+    return out + ["", VERIFY_READING] if VERIFY_READING else out
+
+
 def soak(r):
     return [f"### Soak: `{r['command']}` (`results/soak.json`): the quick pipeline {len(r['runs'])} times in one process",
             "Seconds " + " / ".join(f"{x['seconds']:.0f}" for x in r["runs"]) + "; RSS after each run "
@@ -1551,6 +1636,7 @@ def targets():
     amd47, amp47, bench47 = (load(f"{n}_amd47.json") for n in ("pipeline_default", "pipeline_default_amp", "bench_default"))
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # today's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
+    fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
     fp32_512 = [r["eval"] for label, _, r in avx512 if r and label == "float32"]
     amp_sr = [r["eval"] for label, _, r in avx512 if r and label != "float32"]
     same = again is not None and again["stages"] == st and again["eval"] == ev
@@ -1574,7 +1660,10 @@ def targets():
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
             f"{amp47['seconds']['total']:.0f} s", ok(amp47["seconds"]["total"] <= 1200), "pipeline_default_amp_amd47.json")]
           if amp47 else []),
-        *([("... the same at seeds 1 and 2, session 48 (`python evlp.py --name default_amp_sS_amd48 --amp true --seed S`)",
+        *([("... float32 there at seeds 1 and 2, sessions 48-49 (`python evlp.py --name default_sS_amd48 --seed S`)",
+            "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in fp32_48),
+            ok(max(r["seconds"]["total"] for r in fp32_48) <= 1200), "pipeline_default_s{1,2}_amd48.json")] if fp32_48 else []),
+        *([("... bfloat16 autocast there at seeds 1 and 2, session 48 (`python evlp.py --name default_amp_sS_amd48 --amp true --seed S`)",
             "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in amp48),
             ok(max(r["seconds"]["total"] for r in amp48) <= 1200), "pipeline_default_amp_s{1,2}_amd48.json")] if amp48 else []),
         *([("quick pipeline (`python evlp.py --quick`)", "<= 120 s", f"{quick['seconds']['total']:.0f} s",
@@ -1588,11 +1677,11 @@ def targets():
         *([("... today's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
             "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
             ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
-        *([(f"... today's default at seeds 0 and 1 on the AVX-512 AMD host, sessions 47-48 (`{amd47['command']}`, "
-            "`python evlp.py --name default_s1_amd48 --seed 1`: other kernels, other runs)", "(same)",
-            " / ".join(f"{e['sr_mean']:.3f}" for e in fp32_512) + f" (lowest family {min(min(e['sr_family'].values()) for e in fp32_512):.2f})",
-            ok(min(e["sr_mean"] for e in fp32_512) >= 0.9), "pipeline_default_{amd47,s1_amd48}.json")]
-          if len(fp32_512) == 2 else []),
+        *([(f"... today's default at seeds 0-2 on the AVX-512 AMD host, sessions 47-49 (`{amd47['command']}`, "
+            "`python evlp.py --name default_sS_amd48 --seed S`: other kernels, other runs)", "(same)",
+            f"{pm([e['sr_mean'] for e in fp32_512])} (lowest family {min(min(e['sr_family'].values()) for e in fp32_512):.2f})",
+            ok(min(e["sr_mean"] for e in fp32_512) >= 0.9), "pipeline_default_{amd47,s1_amd48,s2_amd48}.json")]
+          if len(fp32_512) == 3 else []),
         *([("... with bfloat16 autocast (`--amp true`, not the default) at seeds 0-2 on the AVX-512 AMD host, sessions 47-48",
             "(same)", f"{pm([e['sr_mean'] for e in amp_sr])} (lowest family {min(min(e['sr_family'].values()) for e in amp_sr):.2f})",
             ok(min(e["sr_mean"] for e in amp_sr) >= 0.9), "pipeline_default_amp_{amd47,s1_amd48,s2_amd48}.json")]
@@ -1709,6 +1798,7 @@ def report():
                section(lambda r: step_errors(r, "step_errors_amd48.json", "Each step of the float32 and autocast runs on the "
                                              "AVX-512 host", STEP_ERRORS_AMD48, AMD48_GROUPS), "step_errors_amd48.json"),
                *sections(swap, ("swap_policy_amd48_s0.json", "swap_policy_amd48_s1.json")),
+               section(verify_subgoals, "verify_subgoals.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
                        "bench_default_amd47.json"),
                section(profile_flops, "profile_flops.json"),

@@ -24,6 +24,7 @@ import copy
 import json
 import os
 import sys
+import time
 
 import numpy as np
 import torch
@@ -124,9 +125,11 @@ def main():
             key = f"loop_{by}_k{args.k}_t{float(t):g}"
             if key not in out:
                 system = evlp.System.of_run(cfg, tok, planner, pol, verify=args.k, verify_by=by, verify_temperature=float(t))
+                t0 = time.perf_counter()
                 ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
                 out[key] = {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward",
                                                *evlp.FAILED_STEPS)}
+                out[key]["seconds"] = time.perf_counter() - t0   # against the pipeline's own eval stage
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f} (pipeline greedy {out['pipeline_sr']:.3f}), subgoal PSNR "
                       f"{ev['psnr']:.2f}")
                 json.dump(res, open(args.out, "w"), indent=1)
