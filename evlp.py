@@ -1537,7 +1537,8 @@ class System:
                  retry_pick=False, verify=0, verify_temperature=1.0, verify_by="idm"):
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
         self.text, self.image, self.retry, self.retry_pick, self.calls = text, image, retry, retry_pick, 0
-        if verify > 1 and not (text and image and planner is not None and not planner.cfg.ar):
+        one_pass = planner is not None and not (planner.cfg.ar or planner.cfg.maskgit_steps)
+        if verify > 1 and not (text and image and one_pass):
             raise ValueError("verify needs a one-pass planner that writes words and images")
         if verify_by not in self.SCORERS:
             raise ValueError(f"verify_by {verify_by!r}: choose from {', '.join(self.SCORERS)}")

@@ -1193,6 +1193,8 @@ def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy
     with pytest.raises(ValueError, match="one-pass planner"):
         evlp.System("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem), pol, verify=4)
     with pytest.raises(ValueError, match="one-pass planner"):
+        evlp.System("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem), pol, verify=4)
+    with pytest.raises(ValueError, match="one-pass planner"):
         evlp.System("v", cfg, tok, model, pol, text=False, verify=4)
     with pytest.raises(ValueError, match="verify_by"):
         evlp.System("v", cfg, tok, model, pol, verify=4, verify_by="vibes")
