@@ -208,6 +208,11 @@ VOCAB = Vocab()
 L_INSTR, L_ACT, L_CAPTION, L_NAME = 14, 15, 96, 4   # max words (+eos) of an instruction, an action, a caption, a name
 QUERY = 99   # segment kind of the one-pass query block (block_mask)
 
+def shift_right(ids):
+    """Word ids (B, L) -> a decoder's inputs: <bos>, then the words but the last (teacher forcing)."""
+    return torch.cat([torch.full_like(ids[:, :1], VOCAB.bos), ids[:, :-1]], 1)
+
+
 # ----------------------------------------------------------------------------- LFQ tokenizer (Sec. 2.1)
 
 
@@ -736,8 +741,7 @@ def idm_loss(model, b):
 
 def idm_logprob(model, x_t, x_next, act):
     """log P(a | x_t, x_{t+1}) per row (B,): Eq. 1's likelihood of the words `act` (B, L) given a frame pair."""
-    act_in = torch.cat([torch.full_like(act[:, :1], VOCAB.bos), act[:, :-1]], 1)
-    logits, _ = model([x_t, x_next], _task(len(x_t), "<idm>", x_t.device), act_in=act_in, want_image=False)
+    logits, _ = model([x_t, x_next], _task(len(x_t), "<idm>", x_t.device), act_in=shift_right(act), want_image=False)
     logp = F.log_softmax(logits.float(), -1).gather(-1, act[..., None]).squeeze(-1)   # (B, L)
     return (logp * (act != VOCAB.pad)).sum(1)
 
@@ -755,8 +759,7 @@ def caption_loss(model, b):
     from x_t alone, a stand-in for the image-text pretraining the paper's VLM brings. Its task marker is the
     <unk> slot, which no caption or instruction word maps to, so the vocabulary stays the default's."""
     cap = b["caption"][:, :int((b["caption"] != VOCAB.pad).sum(1).max())]   # (B, L) trimmed to the longest
-    cap_in = torch.cat([torch.full_like(cap[:, :1], VOCAB.bos), cap[:, :-1]], 1)
-    logits, _ = model([b["x_t"]], torch.full_like(cap[:, :1], VOCAB.unk), act_in=cap_in, want_image=False)
+    logits, _ = model([b["x_t"]], torch.full_like(cap[:, :1], VOCAB.unk), act_in=shift_right(cap), want_image=False)
     return _lm_loss(logits, cap)
 
 
@@ -1031,7 +1034,7 @@ def to_tensors(demos):
     img = lambda a: torch.from_numpy(a).permute(0, 3, 1, 2).float() / 255
     act = _encode_texts(demos["action"], L_ACT)
     return {"x_t": img(demos["x_t"]), "x_next": img(demos["x_next"]), "act": act,
-            "act_in": torch.cat([torch.full((len(act), 1), VOCAB.bos), act[:, :-1]], 1),
+            "act_in": shift_right(act),
             "instr": _encode_texts(demos["instruction"], L_INSTR),
             "caption": _encode_texts(demos["caption"], L_CAPTION, truncate=True),
             **(_object_names(demos) if "obj_name" in demos else {}),   # demos collected since session 32
@@ -1498,8 +1501,7 @@ def policy_metrics(pol, V, cfg):
 def subgoal_candidates(model, tok, x, instr, act, k, temperature=1.0):
     """Not in the paper: K candidate subgoal images from ONE pass given the words `act` (B, L): the argmax image and
     K - 1 samples at `temperature`, decoded. (B, K, 3, S, S); a verifying System executes the best-scored one."""
-    act_in = torch.cat([torch.full_like(act[:, :1], VOCAB.bos), act[:, :-1]], 1)
-    _, logits = model([x], _task(len(x), "<plan>", x.device), instr, act_in)        # (B, N, S, C), as plan() gives
+    _, logits = model([x], _task(len(x), "<plan>", x.device), instr, shift_right(act))   # (B, N, S, C), as plan() gives
     ids = onepass_sample(logits / temperature, k)[0]                                 # (B, K, N, S)
     ids[:, 0] = logits.argmax(-1)                                                    # the greedy image competes too
     cand = tok.decode(targets_to_ids(ids.flatten(0, 1), model.cfg))                  # (B*K, 3, S, S)
@@ -1909,6 +1911,15 @@ def machine():
         info[key.strip()] = value.strip()
     model = f"{info['model name']} @ {float(info.get('cpu MHz', 0)):.0f} MHz" if "model name" in info else platform.processor()
     return f"{model}, {os.cpu_count()} cores, torch {torch.__version__}"
+
+
+def record_command(res):
+    """Stamp a resumable results dict with this invocation: `command` (the latest), `commands` (every invocation that
+    added to it) and `machine`."""
+    command = "python " + " ".join(sys.argv)
+    commands = res.get("commands", [res["command"]] if "command" in res else [])
+    res.update(command=command, commands=commands + [command] * (command not in commands), machine=machine())
+    return res
 
 
 def bench(quick_mode=False, out_path=None, name="default"):

@@ -20,9 +20,7 @@ def main():
     ap.add_argument("--out", default="results/oracle_actor.json")
     args = ap.parse_args()
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
-    command = "python " + " ".join(sys.argv)
-    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added runs
-    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine())
+    evlp.record_command(res)
     for run in args.runs.split(","):
         m, cfg, (tok, _, planner, _) = evlp.load_run(run, until="planner")
         ev = evlp.evaluate(evlp.System(run, cfg, tok, planner, "oracle", text=True, image=False),

@@ -34,9 +34,7 @@ def main():
     if unknown:
         ap.error(f"unknown --rules {sorted(unknown)}: choose from {', '.join(RULES)}")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
-    command = "python " + " ".join(sys.argv)
-    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added rows
-    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine())
+    evlp.record_command(res)
     for run in args.runs.split(","):
         m, cfg, (tok, _, planner, pol) = evlp.load_run(run)
         for actor in args.actors.split(","):

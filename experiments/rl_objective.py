@@ -164,10 +164,7 @@ def main():
     args = ap.parse_args()
     torch.set_num_threads(2)
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    command = "python " + " ".join(sys.argv)
-    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added pairs
-    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine(),
-               k=args.k, ways=list(WAYS))
+    evlp.record_command(res).update(k=args.k, ways=list(WAYS))
     rows = res.setdefault("pairs", {})
     for seed in args.seeds.split(","):
         for pair in args.pairs.split(","):
@@ -179,7 +176,7 @@ def main():
             cfg = run_config(rl_run)
             rows[rl_run] = r = {"control": ctl_run, "seed": int(seed), "last_steps": cfg.rsft_steps,
                                 "transitions": len(cells["rsft"]["heldout"]["own_greedy"]), "reward": cfg.reward,
-                                "rl_weight": cfg.rl_weight, "command": rows.get(rl_run, {}).get("command", command)}
+                                "rl_weight": cfg.rl_weight, "command": rows.get(rl_run, {}).get("command", res["command"])}
             r["true_changed"] = {s: float(cells["rsft"][s]["true_changed"].mean()) for s in SPLITS}
             fam = split_families(rl_run)
             ok = {role: planner_words(run, stage) for role, run, stage in (

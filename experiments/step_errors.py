@@ -155,10 +155,7 @@ def main():
     ap.add_argument("--out", default="results/step_errors.json")
     args = ap.parse_args()
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
-    command = "python " + " ".join(sys.argv)
-    commands = res.get("commands", [res["command"]] if "command" in res else [])   # every invocation that added runs
-    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine(),
-               classes={"words": WORDS, "pick": PICKS, "outcome": OUTCOMES})
+    evlp.record_command(res).update(classes={"words": WORDS, "pick": PICKS, "outcome": OUTCOMES})
     for run in args.runs.split(","):
         if run not in res["runs"]:
             ev, rows = trace(run)

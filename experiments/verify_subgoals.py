@@ -97,9 +97,7 @@ def main():
     if any(len(x) != 2 or x[0] not in evlp.System.SCORERS for x in loops):
         ap.error(f"--loop: scorer:temperature pairs, scorers {', '.join(evlp.System.SCORERS)}")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
-    command = "python " + " ".join(sys.argv)
-    commands = res.get("commands", [])
-    res.update(command=command, commands=commands + [command] * (command not in commands), machine=evlp.machine())
+    evlp.record_command(res)
     for run in args.runs.split(","):
         m, cfg, (tok, _, planner, pol) = evlp.load_run(run)
         out = res["runs"].setdefault(run, {"pipeline_sr": m["eval"]["sr_mean"],
