@@ -110,6 +110,8 @@ class Config:
     query_locality: float = 0.0     # not in the paper: > 0 = initial learnable attention bias (per layer and head) from
                                     # each query to x_t's token at its own grid position (a locality prior)
     caption_weight: float = 0.0     # not in the paper: > 0 adds caption_loss (read the scene) to pretraining and SFT
+    sft_idm_weight: float = 0.0     # not in the paper: > 0 keeps the IDM loss (Eq. 1) at this weight in SFT and RSFT, which
+                                    # otherwise forget it (an IDM verifier reads it: System's verify_by="idm")
     copy_logit: float = 0.0         # not in the paper: > 0 = initial learnable logit bonus (per sub-id slot) on the sub-id
                                     # x_t itself has at each position, read by a frozen copy of the tokenizer's encoder
     # low-level policy (App. E)
@@ -1079,7 +1081,7 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
 }
 _PRETRAIN = ("seed", "amp", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
              "caption_weight", "train_spatial", "grid_pos_init", "maskgit_steps")
-_SFT = (*_PRETRAIN, "sft_steps", "plan_text")   # each planner stage continues from the one before it
+_SFT = (*_PRETRAIN, "sft_steps", "plan_text", "sft_idm_weight")   # each planner stage continues from the one before it
 _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
     "tokenizer": ("seed", "amp", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
@@ -1361,6 +1363,9 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
     def read_scene(b):   # not in the paper: the caption term, added to pretraining and SFT only
         return cfg.caption_weight * caption_loss(model, b) if cfg.caption_weight else 0.0
 
+    def keep_idm(b):     # not in the paper: Eq. 1 kept in the stages after pretraining
+        return cfg.sft_idm_weight * idm_loss(model, b) if cfg.sft_idm_weight else 0.0
+
     def step(s):
         b = batch_of(D, draw(), cfg.device)
         if stage == "pretrain":
@@ -1371,10 +1376,10 @@ def train_planner(cfg, model, D, stage, steps, reward_fn=None, probe=None):
                 loss = loss + fdm_loss(model, b)
             return loss + read_scene(b)
         if stage in ("sft", "sft_more", "dagger"):
-            return sft_loss(model, b)[0] + read_scene(b)
+            return sft_loss(model, b)[0] + read_scene(b) + keep_idm(b)
         loss, r = rsft_loss(model, b, reward_fn, cfg)
         rewards.append(float(r.mean()))
-        return loss
+        return loss + keep_idm(b)
     lr = cfg.last_lr if stage in ("rsft", "sft_more", "dagger") and cfg.last_lr > 0 else cfg.lr
     trace, curve = _loop(model, steps, lr, stage, step, cfg, probe=probe)
     return {"loss": trace, "train_reward": rewards, "heldout_curve": curve}
@@ -1512,6 +1517,27 @@ def idm_scores(model, x, cand, act):
     """Each candidate's log P(act | x_t, candidate) under the model's own IDM (Eq. 1). (B, K)"""
     B, K = cand.shape[:2]
     return idm_logprob(model, x.repeat_interleave(K, 0), cand.flatten(0, 1), act.repeat_interleave(K, 0)).view(B, K)
+
+
+@torch.no_grad()
+def word_candidates(model, x, instr, k):
+    """Not in the paper: K candidate action word sequences per row, (B, K, L): the greedy words and K - 1 samples."""
+    resample = torch.arange(len(x) * k, device=x.device) % k != 0                   # slot 0 of each row stays greedy
+    act, _ = model.plan(x.repeat_interleave(k, 0), instr.repeat_interleave(k, 0), image=False, resample=resample)
+    return act.view(len(x), k, -1)
+
+
+@torch.no_grad()
+def imagined_subgoals(model, tok, x, instr, words):
+    """Each candidate's words (B, K, L) -> its argmax subgoal image (B, K, 3, S, S), decoded, and the planner's own
+    log P(words | x_t, g) (B, K): one teacher-forced pass over the B*K rows."""
+    B, K = words.shape[:2]
+    w = words.flatten(0, 1)                                                         # (B*K, L)
+    logits, img = model([x.repeat_interleave(K, 0)], _task(B * K, "<plan>", x.device), instr.repeat_interleave(K, 0),
+                        shift_right(w))
+    logp = (F.log_softmax(logits.float(), -1).gather(-1, w[..., None]).squeeze(-1) * (w != VOCAB.pad)).sum(1)
+    goal = tok.decode(targets_to_ids(img.argmax(-1), model.cfg))                    # (B*K, 3, S, S)
+    return goal.view(B, K, *goal.shape[1:]), logp.view(B, K)
 
 
 def consensus_scores(x, cand):

@@ -1152,6 +1152,56 @@ def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     assert np.array_equal(picky[0][3][~still], runs[0][3][~still])
 
 
+def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgoal(parts):
+    """word_candidates' first candidate is plan()'s greedy words, the others samples; imagined_subgoals gives each
+    candidate's argmax subgoal image given its words (subgoal_candidates' first image, row by row) and the planner's
+    log P(words | x_t, g) (a naive per-word loop agrees)."""
+    cfg, D, tok, sem = parts
+    torch.manual_seed(4)
+    model = evlp.EVLP(cfg, tok, sem).eval()
+    b = evlp.batch_of(D, torch.arange(5))
+    act, _ = model.plan(b["x_t"], b["instr"], image=False)
+    words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)
+    assert words.shape == (5, 4, act.shape[1]) and torch.equal(words[:, 0], act)
+    assert not torch.equal(words[:, 1:], act[:, None].expand(-1, 3, -1))   # the samples differ somewhere
+    goal, logp = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
+    assert goal.shape == (5, 4, 3, 64, 64) and logp.shape == (5, 4)
+    for r, j in ((0, 0), (3, 2)):
+        x, instr, w = b["x_t"][r:r + 1], b["instr"][r:r + 1], words[r, j][None]
+        assert torch.allclose(goal[r, j], evlp.subgoal_candidates(model, tok, x, instr, w, k=2)[0, 0], atol=1e-5)
+        with torch.no_grad():
+            logits, _ = model([x], evlp._task(1, "<plan>", "cpu"), instr, evlp.shift_right(w), want_image=False)
+        naive = sum(torch.log_softmax(logits[0, i], -1)[t].item() for i, t in enumerate(w[0].tolist())
+                    if t != evlp.VOCAB.pad)
+        assert np.isclose(logp[r, j].item(), naive, atol=1e-4)
+
+
+def test_sft_idm_weight_adds_the_idm_loss_to_the_sft_and_rsft_steps(parts, monkeypatch):
+    """With sft_idm_weight = w an SFT (RSFT) step's loss is the step's loss without it plus w * idm_loss on the same
+    batch; pretraining is unchanged (it has the IDM term already)."""
+    cfg, D, tok, sem = parts
+    step_fns = {}
+
+    def capture(module, steps, lr, desc, step_fn, *args, **kw):
+        step_fns[desc] = step_fn
+        return [0.0], []
+    monkeypatch.setattr(evlp, "_loop", capture)
+    for stage, seed in (("sft", 3), ("rsft", 4), ("pretrain", 2)):
+        loss = {}
+        for w in (0.0, 0.5):
+            c = evlp.replace(cfg, sft_idm_weight=w)
+            torch.manual_seed(0)
+            model = evlp.EVLP(c, tok, sem)
+            evlp.train_planner(c, model, D, stage, 1, evlp.make_reward_fn(tok, c))
+            torch.manual_seed(1)   # the RSFT step's K samples: the same for both weights
+            loss[w] = step_fns[stage](0).item()
+        b = evlp.batch_of(D, evlp._sampler(len(D["x_t"]), cfg.batch, cfg.seed + seed)())
+        with torch.no_grad():
+            idm = evlp.idm_loss(model, b).item()
+        expected = 0.0 if stage == "pretrain" else 0.5 * idm
+        assert np.isclose(loss[0.5] - loss[0.0], expected, atol=1e-4), stage
+
+
 def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy_words(parts):
     """idm_logprob is Eq. 1's log-likelihood (a naive per-word loop agrees); subgoal_candidates' first candidate is
     plan()'s argmax image; consensus_scores is each candidate's mean reward against the others (a naive loop);

@@ -1,0 +1,88 @@
+"""python experiments/verify_words.py --runs a,b [--k 8] [--out FILE]: can the planner pick the right action words
+from K candidates by imagining each one's subgoal? (not in the paper)
+
+Closed loop the planner's greedy words are its weakest part (held-out plan exact ~0.33; with the oracle actor the
+words alone solve about what the whole system does). Sampled words often hold the right step when the greedy ones
+miss it. Here the greedy words and K - 1 samples compete (`evlp.word_candidates`); each candidate's subgoal image is
+imagined in one pass (`evlp.imagined_subgoals`, which also gives the planner's own log P(words | x_t, g)), and the
+inverse dynamics model scores whether that image shows those words happening: log P(words | x_t, imagined image)
+(Eq. 1, `evlp.idm_logprob`), with the run's final weights and with its weights after pretraining (where the IDM
+was trained; SFT forgets it unless --sft_idm_weight keeps it). Words naming an object that is not there, or a move
+that cannot happen, should imagine an image that does not show them.
+
+Held out (demo episodes the run never trained on, 256 transitions over all 20 tasks): exact match of the picked
+words with the demo's per scorer, per family, against the greedy words and against the best of the K (any
+candidate exact: what a perfect scorer reaches). Writes results/verify_words.json (resumable per run).
+"""
+import argparse
+import copy
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+import envs  # noqa: E402
+import evlp  # noqa: E402
+
+
+@torch.no_grad()
+def heldout(b, model, pretrained, tok, k, chunk=32):
+    torch.manual_seed(0)   # the same samples on a rerun
+    exact, scores = [], {"likelihood": [], "idm": [], "idm_pretrain": []}
+    for i in range(0, len(b["x_t"]), chunk):
+        c = {key: v[i:i + chunk] for key, v in b.items()}
+        words = evlp.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
+        goal, loglik = evlp.imagined_subgoals(model, tok, c["x_t"], c["instr"], words)
+        exact.append((words == c["act"][:, None]).all(-1).numpy())                       # (B, K)
+        x_rep, w = c["x_t"].repeat_interleave(k, 0), words.flatten(0, 1)
+        scores["likelihood"].append(loglik.numpy())
+        for name, m in (("idm", model), ("idm_pretrain", pretrained)):
+            scores[name].append(evlp.idm_logprob(m, x_rep, goal.flatten(0, 1), w).view(-1, k).numpy())
+    exact, tasks = np.concatenate(exact), list(b["task"])
+    rows = np.arange(len(exact))
+    picks = {name: np.concatenate(s).argmax(1) for name, s in scores.items()}
+    picks["idm_plus_likelihood"] = (np.concatenate(scores["idm"]) + np.concatenate(scores["likelihood"])).argmax(1)
+    picks["idm_pretrain_plus_likelihood"] = (np.concatenate(scores["idm_pretrain"])
+                                             + np.concatenate(scores["likelihood"])).argmax(1)
+    out = {"k": k, "transitions": len(exact),
+           "greedy": {"exact": float(exact[:, 0].mean()), "family": evlp.per_family(exact[:, 0], tasks)},
+           "sample_mean": {"exact": float(exact[:, 1:].mean())},
+           "best_of_k": {"exact": float(exact.any(1).mean()), "family": evlp.per_family(exact.any(1), tasks)}}
+    for name, pick in picks.items():
+        hit = exact[rows, pick]
+        out[name] = {"exact": float(hit.mean()), "family": evlp.per_family(hit, tasks),
+                     "keeps_greedy": float(np.mean(pick == 0))}
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
+    ap.add_argument("--k", type=int, default=8, help="candidates per step: the greedy words and k - 1 samples")
+    ap.add_argument("--out", default="results/verify_words.json")
+    args = ap.parse_args()
+    if args.k < 2:
+        ap.error("--k: at least 2 candidates (the greedy words and one sample)")
+    res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
+    evlp.record_command(res)
+    for run in args.runs.split(","):
+        key = f"heldout_k{args.k}"
+        if key in res["runs"].get(run, {}):
+            continue
+        m, cfg, (tok, _, planner, _) = evlp.load_run(run, until="planner")
+        _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
+        pretrained = copy.deepcopy(planner)
+        evlp.load_ckpt(os.path.join("runs", run, "planner_pretrain.pt"), {"planner": pretrained}, cfg, "planner")
+        h = res["runs"].setdefault(run, {"pipeline_sr": m["eval"]["sr_mean"]})[key] = \
+            heldout(evlp.heldout_batch(V, 256), planner, pretrained, tok, args.k)
+        print(f"{run} {key}: exact words greedy {h['greedy']['exact']:.3f}, best of K {h['best_of_k']['exact']:.3f}; "
+              "picked by " + ", ".join(f"{n} {h[n]['exact']:.3f}" for n in h if isinstance(h[n], dict)
+                                       and n not in ("greedy", "sample_mean", "best_of_k")))
+        json.dump(res, open(args.out, "w"), indent=1)
+
+
+if __name__ == "__main__":
+    main()
