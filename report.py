@@ -483,7 +483,7 @@ def letter_probe(r):
 
 def letter_sft(r):
     """experiments/letter_sft.py: the letter families' SFT budget alone (and more demos) against the run's own SFT."""
-    out = [f"### Letters: read, or memorized? `experiments/letter_sft.py` (`results/letter_sft.json`)",
+    out = ["### Letters: read, or memorized? `experiments/letter_sft.py` (`results/letter_sft.json`)",
            f"Measured on {machine(r)}. From the run's own IDM + FDM pretrained planner, the pipeline's SFT stage (same steps, "
            "batch and schedule) on the letter families' training demos only (shape, orders, spell), against the run's own "
            "SFT planner (all 20 tasks). Greedy plans on held-out and on training states of the letter tasks (exact; names a "

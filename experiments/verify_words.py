@@ -8,7 +8,9 @@ imagined in one pass (`evlp.imagined_subgoals`, which also gives the planner's o
 inverse dynamics model scores whether that image shows those words happening: log P(words | x_t, imagined image)
 (Eq. 1, `evlp.idm_logprob`), with the run's final weights and with its weights after pretraining (where the IDM
 was trained; SFT forgets it unless --sft_idm_weight keeps it). Words naming an object that is not there, or a move
-that cannot happen, should imagine an image that does not show them.
+that cannot happen, should imagine an image that does not show them. A third scorer needs no IDM: the candidates'
+consensus, each imagined image's mean dynamic reward against the others' (`evlp.consensus_scores`), a vote over
+the imagined moves; and the planner's own likelihood of the words.
 
 Held out (demo episodes the run never trained on, 256 transitions over all 20 tasks): exact match of the picked
 words with the demo's per scorer, per family, against the greedy words and against the best of the K (any
@@ -31,7 +33,7 @@ import evlp  # noqa: E402
 @torch.no_grad()
 def heldout(b, model, pretrained, tok, k, chunk=32):
     torch.manual_seed(0)   # the same samples on a rerun
-    exact, scores = [], {"likelihood": [], "idm": [], "idm_pretrain": []}
+    exact, scores = [], {"likelihood": [], "idm": [], "idm_pretrain": [], "consensus": []}
     for i in range(0, len(b["x_t"]), chunk):
         c = {key: v[i:i + chunk] for key, v in b.items()}
         words = evlp.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
@@ -39,6 +41,7 @@ def heldout(b, model, pretrained, tok, k, chunk=32):
         exact.append((words == c["act"][:, None]).all(-1).numpy())                       # (B, K)
         x_rep, w = c["x_t"].repeat_interleave(k, 0), words.flatten(0, 1)
         scores["likelihood"].append(loglik.numpy())
+        scores["consensus"].append(evlp.consensus_scores(c["x_t"], goal).numpy())   # the move most candidates imagine
         for name, m in (("idm", model), ("idm_pretrain", pretrained)):
             scores[name].append(evlp.idm_logprob(m, x_rep, goal.flatten(0, 1), w).view(-1, k).numpy())
     exact, tasks = np.concatenate(exact), list(b["task"])
