@@ -1514,9 +1514,11 @@ def subgoal_candidates(model, tok, x, instr, act, k, temperature=1.0):
 
 
 def idm_scores(model, x, cand, act):
-    """Each candidate's log P(act | x_t, candidate) under the model's own IDM (Eq. 1). (B, K)"""
+    """Each candidate's log P(act | x_t, candidate) under the model's own IDM (Eq. 1); act (B, L): the same words for
+    every candidate, or (B, K, L): each candidate's own. (B, K)"""
     B, K = cand.shape[:2]
-    return idm_logprob(model, x.repeat_interleave(K, 0), cand.flatten(0, 1), act.repeat_interleave(K, 0)).view(B, K)
+    words = act.flatten(0, 1) if act.dim() == 3 else act.repeat_interleave(K, 0)
+    return idm_logprob(model, x.repeat_interleave(K, 0), cand.flatten(0, 1), words).view(B, K)
 
 
 @torch.no_grad()
@@ -1557,20 +1559,26 @@ class System:
     the learned policy samples its pick from its heatmap instead (with retry too: both). verify = K > 1 (not in the
     paper; words and images only): the subgoal is the best of K one-pass candidates (`subgoal_candidates`, samples at
     verify_temperature) by `verify_by`: "idm" (the planner's own IDM, `idm_scores`) or "consensus"
-    (`consensus_scores`), instead of the argmax image."""
+    (`consensus_scores`), instead of the argmax image. verify_words = K > 1 (not in the paper): the words are the best
+    of K candidates (`word_candidates`: the greedy words and K - 1 samples), each with its imagined argmax subgoal
+    (`imagined_subgoals`), by the same scorers: the IDM's log P(words | x_t, imagined image), or the imagined images'
+    consensus; the chosen candidate's image is the subgoal."""
     SCORERS = {"idm": lambda self, x, cand, act: idm_scores(self.planner, x, cand, act),
                "consensus": lambda self, x, cand, act: consensus_scores(x, cand)}
 
     def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False,
-                 retry_pick=False, verify=0, verify_temperature=1.0, verify_by="idm"):
+                 retry_pick=False, verify=0, verify_temperature=1.0, verify_by="idm", verify_words=0):
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
         self.text, self.image, self.retry, self.retry_pick, self.calls = text, image, retry, retry_pick, 0
         one_pass = planner is not None and not (planner.cfg.ar or planner.cfg.maskgit_steps)
-        if verify > 1 and not (text and image and one_pass):
+        if max(verify, verify_words) > 1 and not (text and image and one_pass):
             raise ValueError("verify needs a one-pass planner that writes words and images")
         if verify_by not in self.SCORERS:
             raise ValueError(f"verify_by {verify_by!r}: choose from {', '.join(self.SCORERS)}")
+        if verify_words > 1 and (verify > 1 or retry):
+            raise ValueError("verify_words picks both the words and the image: not with verify or retry")
         self.verify, self.verify_temperature, self.verify_by = verify if verify > 1 else 0, verify_temperature, verify_by
+        self.verify_words = verify_words if verify_words > 1 else 0
 
     @classmethod
     def of_run(cls, cfg, tok, planner, policy, **options):
@@ -1584,7 +1592,7 @@ class System:
         texts or None, subgoals (B,S,S,3) or None, pick/place (B, 2) arrays or None (the oracle actor grounds
         the texts itself)."""
         stuck = (self.retry or self.retry_pick) and still is not None and still.any()
-        if not (stuck or self.verify):
+        if not (stuck or self.verify or self.verify_words):
             return self._act(frames, instructions)
         self.calls += 1
         with torch.random.fork_rng(devices=[]):   # the samples: the same for a rerun, the caller's RNG untouched
@@ -1597,7 +1605,13 @@ class System:
         instr = _encode_texts(instructions, L_INSTR).to(dev)
         texts = subgoals = act = None
         goal_img, words = x, instr
-        if self.planner is not None:
+        if self.verify_words:
+            cand_words = word_candidates(self.planner, x, instr, self.verify_words)        # (B, K, L)
+            cand, _ = imagined_subgoals(self.planner, self.tok, x, instr, cand_words)      # (B, K, 3, S, S)
+            best = self.SCORERS[self.verify_by](self, x, cand, cand_words).argmax(1)
+            act, goal_img = cand_words[torch.arange(len(x)), best], cand[torch.arange(len(x)), best]
+            texts, subgoals, words = [VOCAB.decode(a) for a in act.tolist()], to_u8(goal_img), act
+        elif self.planner is not None:
             act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image and not self.verify,
                                          resample=resample if self.retry else None)
             if act is not None:

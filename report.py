@@ -1595,6 +1595,50 @@ def verify_subgoals(r, name="verify_subgoals.json"):
     return out + ["", VERIFY_READING] if VERIFY_READING else out
 
 
+
+WORDS_SCORERS = ("likelihood", "idm", "idm_pretrain", "consensus", "idm_plus_likelihood")
+VERIFY_WORDS_INTRO = ("The greedy words are the planner's weakest part, and sampled words often hold the demo's step when "
+                      "the greedy ones miss it. The greedy words and K - 1 samples compete (`evlp.word_candidates`); each "
+                      "one's subgoal image is imagined in one pass given those words (`evlp.imagined_subgoals`), and the pick "
+                      "is the candidate with the highest: planner likelihood log P(words | x_t, g) (`likelihood`); IDM score "
+                      "log P(words | x_t, imagined image) with the run's final weights (`idm`) or its weights after "
+                      "pretraining (`idm_pretrain`); consensus of its imagined image with the other candidates' (each one's "
+                      "mean dynamic reward against the others, `consensus`); IDM + likelihood. 256 held-out demo transitions "
+                      "over all 20 tasks, exact match with the demo's words.")
+VERIFY_WORDS_READING = ""
+
+
+def verify_words(r, name="verify_words.json"):
+    """Best of K action words by imagining each one's subgoal (experiments/verify_words.py)."""
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    runs = r["runs"]
+    out = [f"### Can the planner pick the right words from K by imagining each one's subgoal? {commands} (`results/{name}`)",
+           f"Measured on {machine(r)}. Not in the paper. {VERIFY_WORDS_INTRO}", "",
+           header("run", "K", "greedy", "a sample", *(f"{s} (keeps)" for s in WORDS_SCORERS), "best of K")]
+    keys = sorted({k for v in runs.values() for k in v if k.startswith("heldout_")})
+    for run, v in runs.items():
+        for k in keys:
+            if k in v:
+                h = v[k]
+                out.append(row(run, h["k"], f(h["greedy"]["exact"]), f(h["sample_mean"]["exact"]),
+                               *(f"{f(h[s]['exact'])} ({f(h[s]['keeps_greedy'], 2)})" for s in WORDS_SCORERS),
+                               f(h["best_of_k"]["exact"])))
+    out += ["", "Per family, greedy / best of K / consensus pick:", "", header("run", *FAMILIES)]
+    for run, v in runs.items():
+        for k in keys:
+            if k in v:
+                h = v[k]
+                out.append(row(run, *(f"{f(h['greedy']['family'][x], 2)} / {f(h['best_of_k']['family'][x], 2)} / "
+                                      f"{f(h['consensus']['family'][x], 2)}" for x in FAMILIES)))
+    default = [n for n, *_ in AMP_SEEDS if n in runs]
+    for k in keys:
+        gain = {s: [runs[n][k][s]["exact"] - runs[n][k]["greedy"]["exact"] for n in default if k in runs[n]]
+                for s in WORDS_SCORERS}
+        out += ["", f"{k}: each scorer's pick minus the greedy words, paired over the {len(gain['idm'])} runs of today's "
+                    "default: " + ", ".join(f"{s} {statistics.mean(g):+.3f} +- {statistics.pstdev(g):.3f} (above at "
+                                            f"{sum(x > 0 for x in g)} of {len(g)})" for s, g in gain.items()) + "."]
+    return out + ["", VERIFY_WORDS_READING] if VERIFY_WORDS_READING else out
+
 def soak(r):
     return [f"### Soak: `{r['command']}` (`results/soak.json`): the quick pipeline {len(r['runs'])} times in one process",
             "Seconds " + " / ".join(f"{x['seconds']:.0f}" for x in r["runs"]) + "; RSS after each run "
@@ -1799,6 +1843,7 @@ def report():
                                              "AVX-512 host", STEP_ERRORS_AMD48, AMD48_GROUPS), "step_errors_amd48.json"),
                *sections(swap, ("swap_policy_amd48_s0.json", "swap_policy_amd48_s1.json")),
                section(verify_subgoals, "verify_subgoals.json"),
+               section(verify_words, "verify_words.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
                        "bench_default_amd47.json"),
                section(profile_flops, "profile_flops.json"),

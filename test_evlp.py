@@ -1155,7 +1155,8 @@ def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
 def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgoal(parts):
     """word_candidates' first candidate is plan()'s greedy words, the others samples; imagined_subgoals gives each
     candidate's argmax subgoal image given its words (subgoal_candidates' first image, row by row) and the planner's
-    log P(words | x_t, g) (a naive per-word loop agrees)."""
+    log P(words | x_t, g) (a naive per-word loop agrees); System(verify_words=K) executes the best-scored candidate's
+    words and image by either scorer, the same on a rerun, and refuses to combine with verify, retry or no words."""
     cfg, D, tok, sem = parts
     torch.manual_seed(4)
     model = evlp.EVLP(cfg, tok, sem).eval()
@@ -1174,6 +1175,23 @@ def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgo
         naive = sum(torch.log_softmax(logits[0, i], -1)[t].item() for i, t in enumerate(w[0].tolist())
                     if t != evlp.VOCAB.pad)
         assert np.isclose(logp[r, j].item(), naive, atol=1e-4)
+    frames, instr = evlp.to_u8(b["x_t"]), [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
+    pol = evlp.Policy(cfg, "multimodal").eval()
+    for by in ("idm", "consensus"):
+        runs = [evlp.System("w", cfg, tok, model, pol, verify_words=4, verify_by=by).act(frames, instr) for _ in range(2)]
+        assert runs[0][0] == runs[1][0] and np.array_equal(runs[0][1], runs[1][1]), by   # seeded: the same on a rerun
+        with torch.random.fork_rng(devices=[]):   # the system's own seeded draw, scored here again
+            torch.manual_seed(cfg.seed * 100003 + 1)
+            words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)
+            cand, _ = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
+        with torch.no_grad():
+            score = evlp.idm_scores(model, b["x_t"], cand, words) if by == "idm" else evlp.consensus_scores(b["x_t"], cand)
+        best = score.argmax(1)
+        assert runs[0][0] == [evlp.VOCAB.decode(words[r, best[r]].tolist()) for r in range(5)], by
+        assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), best])), by
+    for bad in (dict(verify=4), dict(retry=True), dict(text=False)):
+        with pytest.raises(ValueError, match="verify"):
+            evlp.System("w", cfg, tok, model, pol, verify_words=4, **bad)
 
 
 def test_sft_idm_weight_adds_the_idm_loss_to_the_sft_and_rsft_steps(parts, monkeypatch):

@@ -14,13 +14,16 @@ the imagined moves; and the planner's own likelihood of the words.
 
 Held out (demo episodes the run never trained on, 256 transitions over all 20 tasks): exact match of the picked
 words with the demo's per scorer, per family, against the greedy words and against the best of the K (any
-candidate exact: what a perfect scorer reaches). Writes results/verify_words.json (resumable per run).
+candidate exact: what a perfect scorer reaches). Closed loop (`--loop idm,consensus`, the pipeline's test
+episodes): `System(verify_words=K, verify_by=scorer)` against the pipeline's own greedy SR. Writes
+results/verify_words.json (resumable per run and reading).
 """
 import argparse
 import copy
 import json
 import os
 import sys
+import time
 
 import numpy as np
 import torch
@@ -39,11 +42,10 @@ def heldout(b, model, pretrained, tok, k, chunk=32):
         words = evlp.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
         goal, loglik = evlp.imagined_subgoals(model, tok, c["x_t"], c["instr"], words)
         exact.append((words == c["act"][:, None]).all(-1).numpy())                       # (B, K)
-        x_rep, w = c["x_t"].repeat_interleave(k, 0), words.flatten(0, 1)
         scores["likelihood"].append(loglik.numpy())
         scores["consensus"].append(evlp.consensus_scores(c["x_t"], goal).numpy())   # the move most candidates imagine
         for name, m in (("idm", model), ("idm_pretrain", pretrained)):
-            scores[name].append(evlp.idm_logprob(m, x_rep, goal.flatten(0, 1), w).view(-1, k).numpy())
+            scores[name].append(evlp.idm_scores(m, c["x_t"], goal, words).numpy())
     exact, tasks = np.concatenate(exact), list(b["task"])
     rows = np.arange(len(exact))
     picks = {name: np.concatenate(s).argmax(1) for name, s in scores.items()}
@@ -65,26 +67,42 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
     ap.add_argument("--k", type=int, default=8, help="candidates per step: the greedy words and k - 1 samples")
+    ap.add_argument("--loop", default="", help="closed loop: System(verify_words=k) with these scorers, e.g. idm,consensus")
     ap.add_argument("--out", default="results/verify_words.json")
     args = ap.parse_args()
     if args.k < 2:
         ap.error("--k: at least 2 candidates (the greedy words and one sample)")
+    loops = [x for x in args.loop.split(",") if x]
+    if not set(loops) <= set(evlp.System.SCORERS):
+        ap.error(f"--loop: scorers {', '.join(evlp.System.SCORERS)}")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     evlp.record_command(res)
     for run in args.runs.split(","):
+        m, cfg, (tok, _, planner, pol) = evlp.load_run(run)
+        out = res["runs"].setdefault(run, {})
+        out.update(pipeline_sr=m["eval"]["sr_mean"], pipeline_sr_family=m["eval"]["sr_family"])
         key = f"heldout_k{args.k}"
-        if key in res["runs"].get(run, {}):
-            continue
-        m, cfg, (tok, _, planner, _) = evlp.load_run(run, until="planner")
-        _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
-        pretrained = copy.deepcopy(planner)
-        evlp.load_ckpt(os.path.join("runs", run, "planner_pretrain.pt"), {"planner": pretrained}, cfg, "planner")
-        h = res["runs"].setdefault(run, {"pipeline_sr": m["eval"]["sr_mean"]})[key] = \
-            heldout(evlp.heldout_batch(V, 256), planner, pretrained, tok, args.k)
-        print(f"{run} {key}: exact words greedy {h['greedy']['exact']:.3f}, best of K {h['best_of_k']['exact']:.3f}; "
-              "picked by " + ", ".join(f"{n} {h[n]['exact']:.3f}" for n in h if isinstance(h[n], dict)
-                                       and n not in ("greedy", "sample_mean", "best_of_k")))
-        json.dump(res, open(args.out, "w"), indent=1)
+        if key not in out:
+            _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
+            pretrained = copy.deepcopy(planner)
+            evlp.load_ckpt(os.path.join("runs", run, "planner_pretrain.pt"), {"planner": pretrained}, cfg, "planner")
+            out[key] = h = heldout(evlp.heldout_batch(V, 256), planner, pretrained, tok, args.k)
+            print(f"{run} {key}: exact words greedy {h['greedy']['exact']:.3f}, best of K {h['best_of_k']['exact']:.3f}; "
+                  "picked by " + ", ".join(f"{n} {h[n]['exact']:.3f}" for n in h if isinstance(h[n], dict)
+                                           and n not in ("greedy", "sample_mean", "best_of_k")))
+            json.dump(res, open(args.out, "w"), indent=1)
+        for by in loops:
+            key = f"loop_{by}_k{args.k}"
+            if key not in out:
+                system = evlp.System.of_run(cfg, tok, planner, pol, verify_words=args.k, verify_by=by)
+                t0 = time.perf_counter()
+                ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
+                out[key] = {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward",
+                                               *evlp.FAILED_STEPS)}
+                out[key]["seconds"] = time.perf_counter() - t0   # against the pipeline's own eval stage
+                print(f"{run} {key}: SR {ev['sr_mean']:.3f} (pipeline greedy {out['pipeline_sr']:.3f}), words valid "
+                      f"{ev['valid']:.3f}, exact {ev['exact']:.3f}")
+                json.dump(res, open(args.out, "w"), indent=1)
 
 
 if __name__ == "__main__":
