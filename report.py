@@ -1467,7 +1467,9 @@ VERIFY_INTRO = ("The one-pass head gives K subgoal images for the price of one, 
                 "by the IDM of the same run's weights after pretraining, before SFT (`idm_pretrain`), or by the candidates' "
                 "consensus: each one's mean dynamic reward against the other K - 1 as the reference (minimum Bayes risk, "
                 "`consensus`). Session 49, the six AVX-512 runs of today's default (float32 and `--amp true`, seeds 0-2); "
-                "temperatures were compared on the held-out demo transitions only, the test episodes ran at the one chosen.")
+                "temperatures were compared on the held-out demo transitions only, the test episodes ran at the one chosen. "
+                "Session 50 added the `sftidm_*` rows: runs whose SFT and RSFT kept the IDM loss (next section), held "
+                "out at temperature 0.5 only.")
 VERIFY_READING = (
     "Reading: after pretraining the IDM reads x_{t+1}: the true next frame explains the true words better than x_t "
     "itself in 0.79-0.84 of the held-out transitions and better than another transition's next frame in 0.72-0.84. SFT "
@@ -1566,12 +1568,16 @@ def verify_subgoals(r, name="verify_subgoals.json"):
                                f"{f(h['sample_mean']['reward'])} ({f(h['sample_mean']['psnr'], 2)})",
                                *(f"{f(h[s]['reward'])} ({f(h[s]['psnr'], 2)}, {f(h[s]['keeps_argmax'], 2)})" for s in scorers),
                                f"{f(h['best_of_k_by_true_reward']['reward'])} ({f(h['best_of_k_by_true_reward']['psnr'], 2)})"))
+    default = [n for n, *_ in AMP_SEEDS if n in runs]   # today's default; the other runs (e.g. sftidm_*) apart
     for k in keys:
-        gain = {s: [v[k][s]["reward"] - v[k]["argmax"]["reward"] for v in runs.values() if k in v] for s in scorers}
-        out.append("")
-        out.append(f"{k}: each scorer's pick minus the argmax image, paired over {len(gain['idm'])} runs: "
-                   + ", ".join(f"{s} {statistics.mean(g):+.3f} +- {statistics.pstdev(g):.3f} (above at "
-                               f"{sum(x > 0 for x in g)} of {len(g)})" for s, g in gain.items()) + ".")
+        for label, names in (("runs of today's default", default),
+                             ("runs with the IDM kept through SFT (`sftidm_*`)", [n for n in runs if n not in default])):
+            gain = {s: [runs[n][k][s]["reward"] - runs[n][k]["argmax"]["reward"] for n in names if k in runs[n]]
+                    for s in scorers}
+            if gain["idm"]:
+                out += ["", f"{k}: each scorer's pick minus the argmax image, paired over the {len(gain['idm'])} {label}: "
+                        + ", ".join(f"{s} {statistics.mean(g):+.3f} +- {statistics.pstdev(g):.3f} (above at "
+                                    f"{sum(x > 0 for x in g)} of {len(g)})" for s, g in gain.items()) + "."]
     loops = sorted({k for v in runs.values() for k in v if k.startswith("loop_")})
     if loops:
         out += ["", "Closed loop, the pipeline's test episodes (50 per task), the run's multimodal policy:", "",
@@ -1588,13 +1594,58 @@ def verify_subgoals(r, name="verify_subgoals.json"):
                     out.append(row(run, f"`{k}`", *[f(e["sr_family"][x], 2) for x in FAMILIES], f(e["sr_mean"]),
                                    f(e["psnr"], 2), f(e.get("noop_failed"), 2)))
         for k in loops:
-            d = [v[k]["sr_mean"] - v["pipeline_sr"] for v in runs.values() if k in v]
+            d = [runs[n][k]["sr_mean"] - runs[n]["pipeline_sr"] for n in default if k in runs[n]]
             out.append("")
             out.append(f"`{k}` minus greedy, paired over {len(d)} runs: {statistics.mean(d):+.3f} +- "
                        f"{statistics.pstdev(d):.3f} (above at {sum(x > 0 for x in d)} of {len(d)}).")
     return out + ["", VERIFY_READING] if VERIFY_READING else out
 
 
+
+SFT_IDM_PAIRS = (("sftidm_amd50", "default_amd47", 0), ("sftidm_s1_amd50", "default_s1_amd48", 1),
+                 ("sftidm_s2_amd50", "default_s2_amd48", 2))
+SFT_IDM_INTRO = ("SFT trains the plan task alone (Eq. 3) and forgets the pretraining's IDM (the previous section). "
+                 "`--sft_idm_weight 1` keeps Eq. 1 in SFT and RSFT at the pretraining's weight (`idm_loss` on the same "
+                 "batch, added to each step's loss). Each run starts from its float32 default twin's demos, tokenizer, "
+                 "semantic encoder, pretrained planner and policy (the files copied into `runs/<run>/`, so only SFT, "
+                 "RSFT and the evaluation are trained again: `python evlp.py --name sftidm_amd50 --sft_idm_weight 1.0`, "
+                 "`--name sftidm_s1_amd50 --seed 1 ...`); same SFT batches, same schedule. Session 50, the same AVX-512 "
+                 "host; the SFT seconds were measured with other jobs sharing the two cores part of the time.")
+SFT_IDM_READING = (
+    "Reading: kept through SFT and RSFT, the IDM learns far more than pretraining taught it: after RSFT it names the "
+    "words of 0.34-0.42 of the held-out true frame pairs exactly, against 0.06-0.07 after pretraining's 800 steps and "
+    "0.07-0.08 when SFT forgets it, and it reads x_{t+1} again (the true next frame beats x_t in 0.87-0.88 of the "
+    "transitions, the previous section's first table). It costs the planner's own job at both seeds: held-out plan exact "
+    "after RSFT 0.277 / 0.312 against 0.367 / 0.324, subgoal images 0.6-1.1 dB lower held out and closed loop, and SR "
+    "-0.054 / -0.077, stacking the most (0.30 -> 0.14, 0.42 -> 0.20): in a 4-layer, 128-wide backbone the IDM term takes "
+    "from the words and images the policy executes. As a scorer it does not pay that back: its pick among 8 subgoal "
+    "images is +0.017 / -0.028 from the argmax image's reward (the previous section), its pick among 8 word candidates "
+    "below the greedy words (-0.043 / -0.039, the next). The SFT seconds (2.3-3.2x the twins') overstate its cost: the "
+    "VM ran slow that hour (20% steal time) and at seed 0 other jobs shared the cores part of the time; by its work the "
+    "IDM term adds one two-image forward and backward per step. `--sft_idm_weight` stays 0.")
+
+
+def sft_idm():
+    """Keeping the IDM loss through SFT and RSFT (--sft_idm_weight), against each run's default twin."""
+    pairs = [(a, b, s, load(f"pipeline_{a}.json"), load(f"pipeline_{b}.json")) for a, b, s in SFT_IDM_PAIRS]
+    pairs = [p for p in pairs if p[3] and p[4]]
+    if not pairs:
+        return []
+    out = ["### Does keeping the IDM through SFT help? `python evlp.py --sft_idm_weight 1.0` (`results/pipeline_sftidm*.json`)",
+           f"Measured on {machine(pairs[0][3])}. Not in the paper. {SFT_IDM_INTRO}", "",
+           header("seed", "run", "IDM exact (pretrain / SFT / RSFT)", "plan exact (SFT / RSFT)", "held-out subgoal PSNR",
+                  *FAMILIES, "SR", "words valid / exact", "subgoal PSNR", "SFT s")]
+    for a, b, seed, ra, rb in pairs:
+        for run, r in ((b, rb), (a, ra)):
+            st, ev = r["stages"], r["eval"]
+            out.append(row(seed, run, " / ".join(f(st[k]["idm_exact"]) for k in ("planner_pretrain", "planner_sft", "planner_rsft")),
+                           " / ".join(f(st[k]["plan_exact"]) for k in ("planner_sft", "planner_rsft")),
+                           f(st["planner_rsft"]["subgoal_psnr"], 2), *(f(ev["sr_family"][x], 2) for x in FAMILIES),
+                           f(ev["sr_mean"]), f"{f(ev['valid'])} / {f(ev['exact'])}", f(ev["psnr"], 2),
+                           f(r["seconds"]["planner_sft"], 0)))
+    d = [ra["eval"]["sr_mean"] - rb["eval"]["sr_mean"] for _, _, _, ra, rb in pairs]
+    out += ["", f"SR with the kept IDM minus its twin, paired over {len(d)} seed(s): " + " / ".join(f"{x:+.3f}" for x in d) + "."]
+    return out + ["", SFT_IDM_READING] if SFT_IDM_READING else out
 
 WORDS_SCORERS = ("likelihood", "idm", "idm_pretrain", "consensus", "idm_plus_likelihood")
 VERIFY_WORDS_INTRO = ("The greedy words are the planner's weakest part, and sampled words often hold the demo's step when "
@@ -1604,8 +1655,21 @@ VERIFY_WORDS_INTRO = ("The greedy words are the planner's weakest part, and samp
                       "log P(words | x_t, imagined image) with the run's final weights (`idm`) or its weights after "
                       "pretraining (`idm_pretrain`); consensus of its imagined image with the other candidates' (each one's "
                       "mean dynamic reward against the others, `consensus`); IDM + likelihood. 256 held-out demo transitions "
-                      "over all 20 tasks, exact match with the demo's words.")
-VERIFY_WORDS_READING = ""
+                      "over all 20 tasks, exact match with the demo's words. Session 50: the six AVX-512 runs of today's default "
+                      "(float32 and `--amp true`, seeds 0-2) and the `sftidm_*` runs of the previous section.")
+VERIFY_WORDS_READING = (
+    "Reading: among the greedy words and 7 samples the demo's words are there in 0.512-0.551 of the held-out transitions "
+    "against the greedy words' 0.324-0.367 (the six runs of today's default), on the letter families 0.15-0.30 against "
+    "0.00-0.13: a perfect scorer would gain 0.17-0.23. None of these finds it. The planner's likelihood keeps the greedy "
+    "words in 0.97-0.99 of the rows (+0.005 +- 0.003). The IDM on each candidate's imagined subgoal picks worse words at "
+    "every run (-0.087 +- 0.016; with the pretraining weights -0.111 +- 0.018), and so does the IDM that SFT kept "
+    "(`sftidm_*` rows, the previous section), which names the words of the true frame pair far more often: the image "
+    "is imagined from the words, so it shows the move the words ask for, wrong words included, and the IDM reads that "
+    "move back; what it prefers is the candidate whose move is drawn most legibly, not the step the task needs. The "
+    "imagined moves' consensus is a vote that mostly keeps the greedy words (0.60-0.64) and is a little below them "
+    "(-0.021 +- 0.011). Choosing among the planner's own candidates needs what the planner lacks, which step comes next "
+    "given what is on the table (the letter families: which tile), and no scorer here sees more of the scene than the "
+    "planner does. No scorer was chosen on the held-out reading, so none ran closed loop (`--loop` is there).")
 
 
 def verify_words(r, name="verify_words.json"):
@@ -1616,6 +1680,8 @@ def verify_words(r, name="verify_words.json"):
            f"Measured on {machine(r)}. Not in the paper. {VERIFY_WORDS_INTRO}", "",
            header("run", "K", "greedy", "a sample", *(f"{s} (keeps)" for s in WORDS_SCORERS), "best of K")]
     keys = sorted({k for v in runs.values() for k in v if k.startswith("heldout_")})
+    default = [n for n, *_ in AMP_SEEDS if n in runs]
+    runs = {n: runs[n] for n in sorted(runs, key=lambda n: n not in default)}   # today's default first
     for run, v in runs.items():
         for k in keys:
             if k in v:
@@ -1630,7 +1696,6 @@ def verify_words(r, name="verify_words.json"):
                 h = v[k]
                 out.append(row(run, *(f"{f(h['greedy']['family'][x], 2)} / {f(h['best_of_k']['family'][x], 2)} / "
                                       f"{f(h['consensus']['family'][x], 2)}" for x in FAMILIES)))
-    default = [n for n, *_ in AMP_SEEDS if n in runs]
     for k in keys:
         gain = {s: [runs[n][k][s]["exact"] - runs[n][k]["greedy"]["exact"] for n in default if k in runs[n]]
                 for s in WORDS_SCORERS}
@@ -1843,6 +1908,7 @@ def report():
                                              "AVX-512 host", STEP_ERRORS_AMD48, AMD48_GROUPS), "step_errors_amd48.json"),
                *sections(swap, ("swap_policy_amd48_s0.json", "swap_policy_amd48_s1.json")),
                section(verify_subgoals, "verify_subgoals.json"),
+               sft_idm(),
                section(verify_words, "verify_words.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
                        "bench_default_amd47.json"),
