@@ -1602,8 +1602,7 @@ def verify_subgoals(r, name="verify_subgoals.json"):
 
 
 
-SFT_IDM_PAIRS = (("sftidm_amd50", "default_amd47", 0), ("sftidm_s1_amd50", "default_s1_amd48", 1),
-                 ("sftidm_s2_amd50", "default_s2_amd48", 2))
+SFT_IDM_PAIRS = (("sftidm_amd50", "default_amd47", 0), ("sftidm_s1_amd50", "default_s1_amd48", 1))
 SFT_IDM_INTRO = ("SFT trains the plan task alone (Eq. 3) and forgets the pretraining's IDM (the previous section). "
                  "`--sft_idm_weight 1` keeps Eq. 1 in SFT and RSFT at the pretraining's weight (`idm_loss` on the same "
                  "batch, added to each step's loss). Each run starts from its float32 default twin's demos, tokenizer, "

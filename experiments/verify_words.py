@@ -1,5 +1,5 @@
-"""python experiments/verify_words.py --runs a,b [--k 8] [--out FILE]: can the planner pick the right action words
-from K candidates by imagining each one's subgoal? (not in the paper)
+"""python experiments/verify_words.py --runs a,b [--k 8] [--loop idm,consensus] [--out FILE]: can the planner pick the
+right action words from K candidates by imagining each one's subgoal? (not in the paper)
 
 Closed loop the planner's greedy words are its weakest part (held-out plan exact ~0.33; with the oracle actor the
 words alone solve about what the whole system does). Sampled words often hold the right step when the greedy ones
@@ -35,6 +35,7 @@ import evlp  # noqa: E402
 
 @torch.no_grad()
 def heldout(b, model, pretrained, tok, k, chunk=32):
+    """The held-out reading: exact words of the greedy candidate, of each scorer's pick and of the best of K."""
     torch.manual_seed(0)   # the same samples on a rerun
     exact, scores = [], {"likelihood": [], "idm": [], "idm_pretrain": [], "consensus": []}
     for i in range(0, len(b["x_t"]), chunk):
