@@ -1602,26 +1602,29 @@ def verify_subgoals(r, name="verify_subgoals.json"):
 
 
 
-SFT_IDM_PAIRS = (("sftidm_amd50", "default_amd47", 0), ("sftidm_s1_amd50", "default_s1_amd48", 1))
+SFT_IDM_PAIRS = (("sftidm_amd50", "default_amd47", 0), ("sftidm_s1_amd50", "default_s1_amd48", 1),
+                 ("sftidm_s2_amd50", "default_s2_amd48", 2))
 SFT_IDM_INTRO = ("SFT trains the plan task alone (Eq. 3) and forgets the pretraining's IDM (the previous section). "
                  "`--sft_idm_weight 1` keeps Eq. 1 in SFT and RSFT at the pretraining's weight (`idm_loss` on the same "
                  "batch, added to each step's loss). Each run starts from its float32 default twin's demos, tokenizer, "
                  "semantic encoder, pretrained planner and policy (the files copied into `runs/<run>/`, so only SFT, "
                  "RSFT and the evaluation are trained again: `python evlp.py --name sftidm_amd50 --sft_idm_weight 1.0`, "
-                 "`--name sftidm_s1_amd50 --seed 1 ...`); same SFT batches, same schedule. Session 50, the same AVX-512 "
-                 "host; the SFT seconds were measured with other jobs sharing the two cores part of the time.")
+                 "`--name sftidm_s1_amd50 --seed 1 ...`, `--name sftidm_s2_amd50 --seed 2 ...`); same SFT batches, same "
+                 "schedule. Session 50, the same AVX-512 host; the seed-0 run's SFT seconds were measured with other "
+                 "jobs sharing the two cores part of the time.")
 SFT_IDM_READING = (
     "Reading: kept through SFT and RSFT, the IDM learns far more than pretraining taught it: after RSFT it names the "
-    "words of 0.34-0.42 of the held-out true frame pairs exactly, against 0.06-0.07 after pretraining's 800 steps and "
-    "0.07-0.08 when SFT forgets it, and it reads x_{t+1} again (the true next frame beats x_t in 0.87-0.88 of the "
-    "transitions, the previous section's first table). It costs the planner's own job at both seeds: held-out plan exact "
-    "after RSFT 0.277 / 0.312 against 0.367 / 0.324, subgoal images 0.6-1.1 dB lower held out and closed loop, and SR "
-    "-0.054 / -0.077, stacking the most (0.30 -> 0.14, 0.42 -> 0.20): in a 4-layer, 128-wide backbone the IDM term takes "
-    "from the words and images the policy executes. As a scorer it does not pay that back: its pick among 8 subgoal "
-    "images is +0.017 / -0.028 from the argmax image's reward (the previous section), its pick among 8 word candidates "
-    "below the greedy words (-0.043 / -0.039, the next). The SFT seconds (2.3-3.2x the twins') overstate its cost: the "
-    "VM ran slow that hour (20% steal time) and at seed 0 other jobs shared the cores part of the time; by its work the "
-    "IDM term adds one two-image forward and backward per step. `--sft_idm_weight` stays 0.")
+    "words of 0.34-0.45 of the held-out true frame pairs exactly, against 0.06-0.08 after pretraining's 800 steps and "
+    "0.07-0.10 when SFT forgets it, and it reads x_{t+1} again (at seeds 0 and 1 the true next frame beats x_t in "
+    "0.87-0.88 of the transitions, the previous section's first table). It costs the planner's own job at every seed: "
+    "held-out plan exact after RSFT 0.277 / 0.312 / 0.285 against 0.367 / 0.324 / 0.324, subgoal images 0.6-1.5 dB lower "
+    "held out and closed loop, and SR -0.054 / -0.077 / -0.106, stacking the most (0.30 -> 0.14, 0.42 -> 0.20, 0.38 -> "
+    "0.12): in a 4-layer, 128-wide backbone the IDM term takes from the words and images the policy executes. As a "
+    "scorer it does not pay that back: at seeds 0 and 1 its pick among 8 subgoal images is +0.017 / -0.028 from the "
+    "argmax image's reward (the previous section), its pick among 8 word candidates below the greedy words (-0.043 / "
+    "-0.039, the next). The SFT seconds (1.8-3.2x the twins') overstate its cost: the VM ran slow that evening (20% "
+    "steal time at times) and at seed 0 other jobs shared the cores part of the time; by its work the IDM term adds "
+    "one two-image forward and backward per step. `--sft_idm_weight` stays 0.")
 
 
 def sft_idm():
