@@ -82,6 +82,14 @@ def heldout(b, model, pretrained, tok, k, temperature, chunk=32):
     return out
 
 
+def closed_loop(system, episodes):
+    """The pipeline's test episodes for a verifying System: its summary metrics and the evaluation's seconds."""
+    t0 = time.perf_counter()
+    ev = evlp.evaluate(system, episodes=episodes)
+    row = {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward", *evlp.FAILED_STEPS)}
+    return {**row, "seconds": time.perf_counter() - t0}   # against the pipeline's own eval stage
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
@@ -123,11 +131,7 @@ def main():
             key = f"loop_{by}_k{args.k}_t{float(t):g}"
             if key not in out:
                 system = evlp.System.of_run(cfg, tok, planner, pol, verify=args.k, verify_by=by, verify_temperature=float(t))
-                t0 = time.perf_counter()
-                ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
-                out[key] = {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward",
-                                               *evlp.FAILED_STEPS)}
-                out[key]["seconds"] = time.perf_counter() - t0   # against the pipeline's own eval stage
+                out[key] = ev = closed_loop(system, cfg.eval_episodes)
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f} (pipeline greedy {out['pipeline_sr']:.3f}), subgoal PSNR "
                       f"{ev['psnr']:.2f}")
                 json.dump(res, open(args.out, "w"), indent=1)

@@ -23,7 +23,6 @@ import copy
 import json
 import os
 import sys
-import time
 
 import numpy as np
 import torch
@@ -31,6 +30,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 import evlp  # noqa: E402
+from verify_subgoals import closed_loop  # noqa: E402  (this script's folder is on sys.path)
 
 
 @torch.no_grad()
@@ -96,11 +96,7 @@ def main():
             key = f"loop_{by}_k{args.k}"
             if key not in out:
                 system = evlp.System.of_run(cfg, tok, planner, pol, verify_words=args.k, verify_by=by)
-                t0 = time.perf_counter()
-                ev = evlp.evaluate(system, episodes=cfg.eval_episodes)
-                out[key] = {k: ev[k] for k in ("sr_mean", "sr_family", "valid", "exact", "psnr", "ssim", "reward",
-                                               *evlp.FAILED_STEPS)}
-                out[key]["seconds"] = time.perf_counter() - t0   # against the pipeline's own eval stage
+                out[key] = ev = closed_loop(system, cfg.eval_episodes)
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f} (pipeline greedy {out['pipeline_sr']:.3f}), words valid "
                       f"{ev['valid']:.3f}, exact {ev['exact']:.3f}")
                 json.dump(res, open(args.out, "w"), indent=1)
