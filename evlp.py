@@ -1551,6 +1551,23 @@ def consensus_scores(x, cand):
                           for j in range(K)] for r in range(len(x_t))])
 
 
+@torch.no_grad()
+def policy_scores(policy, x, act, goal=None):
+    """Not in the paper: how surely the low-level policy grounds each candidate's words (B, K, L) in x_t: the
+    log-probability of its argmax pick plus that of its argmax place given that pick. The policy reads the table at
+    full resolution (it finds the named tile where the planner cannot read it), and words naming a tile that is not
+    there have no sharp pick. goal (B, K, 3, S, S): each candidate's subgoal image; None: x_t itself, i.e. the words
+    alone (the multimodal policy trains with goal dropout for this). (B, K)"""
+    B, K = act.shape[:2]
+    S = x.shape[-1]
+    x_k = x.repeat_interleave(K, 0)                                                 # (B*K, 3, S, S)
+    g = x_k if goal is None else goal.flatten(0, 1)
+    words = act.flatten(0, 1)
+    pick = F.log_softmax(policy(x_k, g, words, torch.zeros_like(x_k[:, :1])), -1).max(-1)      # (B*K,) each
+    place = F.log_softmax(policy(x_k, g, words, Policy.heatmap(_pixel_to_xy(pick.indices, S), S)), -1).max(-1)
+    return (pick.values + place.values).view(B, K)
+
+
 class System:
     """A planner (or none) plus an actor; `act` is all the evaluation loop sees of it.
     actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor).
@@ -1558,13 +1575,16 @@ class System:
     the argmax, which sees the same frame and would give the same plan again. retry_pick (not in the paper): there
     the learned policy samples its pick from its heatmap instead (with retry too: both). verify = K > 1 (not in the
     paper; words and images only): the subgoal is the best of K one-pass candidates (`subgoal_candidates`, samples at
-    verify_temperature) by `verify_by`: "idm" (the planner's own IDM, `idm_scores`) or "consensus"
-    (`consensus_scores`), instead of the argmax image. verify_words = K > 1 (not in the paper): the words are the best
+    verify_temperature) by `verify_by`: "idm" (the planner's own IDM, `idm_scores`), "consensus"
+    (`consensus_scores`) or "policy" (the learned policy's confidence given each image, `policy_scores`), instead of
+    the argmax image. verify_words = K > 1 (not in the paper): the words are the best
     of K candidates (`word_candidates`: the greedy words and K - 1 samples), each with its imagined argmax subgoal
-    (`imagined_subgoals`), by the same scorers: the IDM's log P(words | x_t, imagined image), or the imagined images'
-    consensus; the chosen candidate's image is the subgoal."""
+    (`imagined_subgoals`), by the same scorers: the IDM's log P(words | x_t, imagined image), the imagined images'
+    consensus, or how surely the policy grounds the words alone in x_t; the chosen candidate's image is the subgoal."""
     SCORERS = {"idm": lambda self, x, cand, act: idm_scores(self.planner, x, cand, act),
-               "consensus": lambda self, x, cand, act: consensus_scores(x, cand)}
+               "consensus": lambda self, x, cand, act: consensus_scores(x, cand),
+               "policy": lambda self, x, cand, act: policy_scores(self.actor, x, act) if act.dim() == 3
+               else policy_scores(self.actor, x, act[:, None].expand(-1, cand.shape[1], -1), cand)}
 
     def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False,
                  retry_pick=False, verify=0, verify_temperature=1.0, verify_by="idm", verify_words=0):
@@ -1575,6 +1595,8 @@ class System:
             raise ValueError("verify needs a one-pass planner that writes words and images")
         if verify_by not in self.SCORERS:
             raise ValueError(f"verify_by {verify_by!r}: choose from {', '.join(self.SCORERS)}")
+        if verify_by == "policy" and not (isinstance(actor, Policy) and actor.mode == "multimodal"):
+            raise ValueError("verify_by='policy' needs a learned multimodal policy as the actor")
         if verify_words > 1 and (verify > 1 or retry):
             raise ValueError("verify_words picks both the words and the image: not with verify or retry")
         self.verify, self.verify_temperature, self.verify_by = verify if verify > 1 else 0, verify_temperature, verify_by

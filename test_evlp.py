@@ -1156,7 +1156,8 @@ def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgo
     """word_candidates' first candidate is plan()'s greedy words, the others samples; imagined_subgoals gives each
     candidate's argmax subgoal image given its words (subgoal_candidates' first image, row by row) and the planner's
     log P(words | x_t, g) (a naive per-word loop agrees); System(verify_words=K) executes the best-scored candidate's
-    words and image by either scorer, the same on a rerun, and refuses to combine with verify, retry or no words."""
+    words and image by each scorer, the same on a rerun, and refuses to combine with verify, retry or no words (and
+    the policy scorer without a learned policy)."""
     cfg, D, tok, sem = parts
     torch.manual_seed(4)
     model = evlp.EVLP(cfg, tok, sem).eval()
@@ -1177,7 +1178,10 @@ def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgo
         assert np.isclose(logp[r, j].item(), naive, atol=1e-4)
     frames, instr = evlp.to_u8(b["x_t"]), [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
     pol = evlp.Policy(cfg, "multimodal").eval()
-    for by in ("idm", "consensus"):
+    scorers = {"idm": lambda cand, words: evlp.idm_scores(model, b["x_t"], cand, words),
+               "consensus": lambda cand, words: evlp.consensus_scores(b["x_t"], cand),
+               "policy": lambda cand, words: evlp.policy_scores(pol, b["x_t"], words)}   # the words alone
+    for by, scorer in scorers.items():
         runs = [evlp.System("w", cfg, tok, model, pol, verify_words=4, verify_by=by).act(frames, instr) for _ in range(2)]
         assert runs[0][0] == runs[1][0] and np.array_equal(runs[0][1], runs[1][1]), by   # seeded: the same on a rerun
         with torch.random.fork_rng(devices=[]):   # the system's own seeded draw, scored here again
@@ -1185,13 +1189,40 @@ def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgo
             words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)
             cand, _ = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
         with torch.no_grad():
-            score = evlp.idm_scores(model, b["x_t"], cand, words) if by == "idm" else evlp.consensus_scores(b["x_t"], cand)
-        best = score.argmax(1)
+            best = scorer(cand, words).argmax(1)
         assert runs[0][0] == [evlp.VOCAB.decode(words[r, best[r]].tolist()) for r in range(5)], by
         assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), best])), by
     for bad in (dict(verify=4), dict(retry=True), dict(text=False)):
         with pytest.raises(ValueError, match="verify"):
             evlp.System("w", cfg, tok, model, pol, verify_words=4, **bad)
+    with pytest.raises(ValueError, match="learned multimodal policy"):
+        evlp.System("w", cfg, tok, model, "oracle", verify_words=4, verify_by="policy")
+
+
+def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_place(parts):
+    """policy_scores (B, K): for each candidate's words, log-softmax of the policy's argmax pick plus that of its argmax
+    place given that pick, with x_t as the goal (words alone) or each candidate's own goal image; a naive per-row loop
+    over Policy.forward agrees, and a candidate's score does not depend on the others beside it."""
+    cfg, D, tok, sem = parts
+    torch.manual_seed(5)
+    model, pol = evlp.EVLP(cfg, tok, sem).eval(), evlp.Policy(cfg, "multimodal").eval()
+    b = evlp.batch_of(D, torch.arange(3))
+    words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)                    # (3, 4, L)
+    goal, _ = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
+    S = b["x_t"].shape[-1]
+    for g in (None, goal):
+        score = evlp.policy_scores(pol, b["x_t"], words, g)
+        assert score.shape == (3, 4) and (score <= 0).all()
+        for r, j in ((0, 0), (2, 3), (1, 2)):
+            x = b["x_t"][r:r + 1]
+            gj = x if g is None else g[r, j][None]
+            with torch.no_grad():
+                lp = torch.log_softmax(pol(x, gj, words[r, j][None], torch.zeros(1, 1, S, S)), -1)[0]
+                pick = evlp._pixel_to_xy(lp.argmax()[None], S)
+                lq = torch.log_softmax(pol(x, gj, words[r, j][None], evlp.Policy.heatmap(pick, S)), -1)[0]
+            assert np.isclose(score[r, j].item(), (lp.max() + lq.max()).item(), atol=1e-4)
+    alone = evlp.policy_scores(pol, b["x_t"][1:2], words[1:2, 2:3])
+    assert np.isclose(alone.item(), evlp.policy_scores(pol, b["x_t"], words)[1, 2].item(), atol=1e-4)
 
 
 def test_sft_idm_weight_adds_the_idm_loss_to_the_sft_and_rsft_steps(parts, monkeypatch):
@@ -1223,7 +1254,7 @@ def test_sft_idm_weight_adds_the_idm_loss_to_the_sft_and_rsft_steps(parts, monke
 def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy_words(parts):
     """idm_logprob is Eq. 1's log-likelihood (a naive per-word loop agrees); subgoal_candidates' first candidate is
     plan()'s argmax image; consensus_scores is each candidate's mean reward against the others (a naive loop);
-    System(verify=K) keeps the greedy words, executes the best-scored candidate by either scorer, and draws the same
+    System(verify=K) keeps the greedy words, executes the best-scored candidate by each scorer, and draws the same
     samples on a rerun; verify refuses planners that cannot give K one-pass images, and unknown scorers."""
     cfg, D, tok, sem = parts
     torch.manual_seed(4)
@@ -1249,15 +1280,18 @@ def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy
     frames, instr = evlp.to_u8(b["x_t"]), [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
     pol = evlp.Policy(cfg, "multimodal").eval()
     greedy = evlp.System("g", cfg, tok, model, pol).act(frames, instr)
-    for by in ("idm", "consensus"):
+    scorers = {"idm": lambda cand: evlp.idm_scores(model, b["x_t"], cand, act),
+               "consensus": lambda cand: evlp.consensus_scores(b["x_t"], cand),
+               "policy": lambda cand: evlp.policy_scores(pol, b["x_t"], act[:, None].expand(-1, 4, -1), cand)}
+    for by, scorer in scorers.items():
         runs = [evlp.System("v", cfg, tok, model, pol, verify=4, verify_by=by).act(frames, instr) for _ in range(2)]
         assert runs[0][0] == greedy[0] and np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
         with torch.random.fork_rng(devices=[]):   # the system's own seeded draw, scored here again
             torch.manual_seed(cfg.seed * 100003 + 1)
             cand = evlp.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
         with torch.no_grad():
-            score = evlp.idm_scores(model, b["x_t"], cand, act) if by == "idm" else evlp.consensus_scores(b["x_t"], cand)
-        assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), score.argmax(1)])), by
+            best = scorer(cand).argmax(1)
+        assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), best])), by
     with pytest.raises(ValueError, match="one-pass planner"):
         evlp.System("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem), pol, verify=4)
     with pytest.raises(ValueError, match="one-pass planner"):

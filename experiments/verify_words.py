@@ -34,10 +34,12 @@ from verify_subgoals import closed_loop  # noqa: E402  (this script's folder is 
 
 
 @torch.no_grad()
-def heldout(b, model, pretrained, tok, k, chunk=32):
+def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
     """The held-out reading: exact words of the greedy candidate, of each scorer's pick and of the best of K."""
     torch.manual_seed(0)   # the same samples on a rerun
     exact, scores = [], {"likelihood": [], "idm": [], "idm_pretrain": [], "consensus": []}
+    if policy is not None:
+        scores.update(policy=[], policy_imagined=[])
     for i in range(0, len(b["x_t"]), chunk):
         c = {key: v[i:i + chunk] for key, v in b.items()}
         words = evlp.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
@@ -47,12 +49,18 @@ def heldout(b, model, pretrained, tok, k, chunk=32):
         scores["consensus"].append(evlp.consensus_scores(c["x_t"], goal).numpy())   # the move most candidates imagine
         for name, m in (("idm", model), ("idm_pretrain", pretrained)):
             scores[name].append(evlp.idm_scores(m, c["x_t"], goal, words).numpy())
+        if policy is not None:   # the policy grounds the words alone, and with each one's imagined subgoal
+            scores["policy"].append(evlp.policy_scores(policy, c["x_t"], words).numpy())
+            scores["policy_imagined"].append(evlp.policy_scores(policy, c["x_t"], words, goal).numpy())
     exact, tasks = np.concatenate(exact), list(b["task"])
     rows = np.arange(len(exact))
     picks = {name: np.concatenate(s).argmax(1) for name, s in scores.items()}
     picks["idm_plus_likelihood"] = (np.concatenate(scores["idm"]) + np.concatenate(scores["likelihood"])).argmax(1)
     picks["idm_pretrain_plus_likelihood"] = (np.concatenate(scores["idm_pretrain"])
                                              + np.concatenate(scores["likelihood"])).argmax(1)
+    if policy is not None:
+        picks["policy_plus_likelihood"] = (np.concatenate(scores["policy"])
+                                           + np.concatenate(scores["likelihood"])).argmax(1)
     out = {"k": k, "transitions": len(exact),
            "greedy": {"exact": float(exact[:, 0].mean()), "family": evlp.per_family(exact[:, 0], tasks)},
            "sample_mean": {"exact": float(exact[:, 1:].mean())},
@@ -83,11 +91,11 @@ def main():
         out = res["runs"].setdefault(run, {})
         out.update(pipeline_sr=m["eval"]["sr_mean"], pipeline_sr_family=m["eval"]["sr_family"])
         key = f"heldout_k{args.k}"
-        if key not in out:
+        if "policy" not in out.get(key, {}):   # readings from before the policy scorers are redone (same samples)
             _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
             pretrained = copy.deepcopy(planner)
             evlp.load_ckpt(os.path.join("runs", run, "planner_pretrain.pt"), {"planner": pretrained}, cfg, "planner")
-            out[key] = h = heldout(evlp.heldout_batch(V, 256), planner, pretrained, tok, args.k)
+            out[key] = h = heldout(evlp.heldout_batch(V, 256), planner, pretrained, tok, args.k, pol)
             print(f"{run} {key}: exact words greedy {h['greedy']['exact']:.3f}, best of K {h['best_of_k']['exact']:.3f}; "
                   "picked by " + ", ".join(f"{n} {h[n]['exact']:.3f}" for n in h if isinstance(h[n], dict)
                                            and n not in ("greedy", "sample_mean", "best_of_k")))
