@@ -120,6 +120,8 @@ class Config:
     policy_width: int = 16          # policy conv channels
     goal_dropout: float = 0.5       # multimodal policy: chance a training goal image is replaced by x_t
     policy_coords: bool = False     # not in the paper: x, y coordinate input channels (CoordConv) for words naming places
+    policy_absent: float = 0.0      # not in the paper: > 0 = the pick has an "absent" output, trained on this share of
+                                    # each batch with one word of the object's name changed (absent, or another object)
     policy_goal: str = "true"       # goal images the policy trains on: "true" next frames (App. E) | "generated" (not in
                                     # the paper): the trained planner's greedy subgoal for the demo's own words | "mixed":
                                     # a seeded coin per training row picks one of the two
@@ -922,7 +924,8 @@ class Policy(nn.Module):
     `instruction` (the high-level instruction alone: the end-to-end CLIPort baseline). The place pass also
     sees a heatmap of the chosen pick, as Transporter conditions placing on the picked object. `policy_coords` adds
     two channels holding each pixel's x and y (CoordConv, Liu et al. 2018): a fully convolutional net barely knows
-    where on the table a pixel is, which words like "the top left corner" or "the bottom side" ask for."""
+    where on the table a pixel is, which words like "the top left corner" or "the bottom side" ask for.
+    `policy_absent` (not in the paper) adds one logit after the S*S pick pixels: the words name nothing on the table."""
 
     def __init__(self, cfg, mode):
         super().__init__()
@@ -942,9 +945,11 @@ class Policy(nn.Module):
         self.dec2 = nn.ConvTranspose2d(4 * c, 2 * c, 2, stride=2)   # k = stride: cheap, no checkerboard
         self.dec1 = nn.ConvTranspose2d(4 * c, c, 2, stride=2)
         self.out = nn.Conv2d(2 * c, 1, 3, padding=1)
+        self.absent = nn.Linear(4 * c, 1) if cfg.policy_absent > 0 and self.uses_text and mode != "instruction" else None
 
     def forward(self, img, goal, text, pick_map):
-        """img, goal: (B, 3, S, S) in [0,1]; text: (B, L) word ids; pick_map: (B, 1, S, S) -> (B, S*S) logits."""
+        """img, goal: (B, 3, S, S) in [0,1]; text: (B, L) word ids; pick_map: (B, 1, S, S) -> (B, S*S) logits
+        (B, S*S + 1 with the absent output: the last one, from the bottleneck's strongest response to the words)."""
         x = torch.cat([img * 2 - 1] + ([goal * 2 - 1] if self.uses_goal else []) + [pick_map], 1)
         if self.coords:   # (B, 2, S, S): x and y in [-1, 1]
             g = torch.linspace(-1, 1, img.shape[-1], device=img.device)
@@ -961,7 +966,8 @@ class Policy(nn.Module):
         h3 = F.gelu(self.mid(h3))
         u2 = F.gelu(self.dec2(h3))
         u1 = F.gelu(self.dec1(torch.cat([u2, h2], 1)))
-        return self.out(torch.cat([u1, h1], 1)).flatten(1)
+        pixels = self.out(torch.cat([u1, h1], 1)).flatten(1)                       # (B, S*S)
+        return pixels if self.absent is None else torch.cat([pixels, self.absent(h3.amax((2, 3)))], 1)
 
     @staticmethod
     def heatmap(xy, S, sigma=1.5):
@@ -977,12 +983,12 @@ class Policy(nn.Module):
         from the pick heatmap's softmax instead (System's retry_pick); the place stays the argmax given the pick."""
         S = img.shape[-1]
         zero = torch.zeros(img.shape[0], 1, S, S, device=img.device)
-        logits = self(img, goal, text, zero)                                          # (B, S*S)
+        logits = self(img, goal, text, zero)[:, :S * S]                               # (B, S*S): the table only
         idx = logits.argmax(-1)
         if resample is not None:
             idx = torch.where(resample, torch.distributions.Categorical(logits=logits).sample(), idx)
         pick = _pixel_to_xy(idx, S)
-        place = _pixel_to_xy(self(img, goal, text, self.heatmap(pick, S)).argmax(-1), S)
+        place = _pixel_to_xy(self(img, goal, text, self.heatmap(pick, S))[:, :S * S].argmax(-1), S)
         return pick, place
 
 
@@ -995,10 +1001,36 @@ def _xy_to_pixel(xy, S):
     return p[:, 1] * S + p[:, 0]
 
 
-def policy_loss(policy, b, goal_dropout=0.0):
+def swap_object_word(act, names, xy, share):
+    """Not in the paper: negatives for the policy's absent output. For a `share` of the rows of action words act
+    (B, L) (those that pick), one word of the object's name ("pink letter B", "small red block": act[:, 2:5]) is
+    changed to another word of its kind (colour, letter or size). names (B, M, L_NAME) / xy (B, M, 2): the pickable
+    objects on the table (`_object_names`). Returns the words, the pick target pixel's table xy where the new name is
+    on the table (else NaN: absent) and the rows changed (B,) bool."""
+    B, dev = len(act), act.device
+    rows = (act[:, 0] == VOCAB.stoi["pick"]) & (torch.rand(B, device=dev) < share)
+    obj = act[:, 2:5].clone()                                                      # (B, 3)
+    kinds = [_COLOR_IDS.to(dev), _LETTER_IDS.to(dev), torch.tensor([VOCAB.stoi[w] for w in envs.SIZES], device=dev)]
+    pos = torch.multinomial(torch.stack([sum(torch.isin(obj[:, i], k) for k in kinds) for i in range(3)], 1).float()
+                            .clamp(min=1e-6), 1)[:, 0]                             # (B,) which word changes
+    old = obj[torch.arange(B), pos]
+    for words in kinds:
+        r = (torch.isin(old, words) & rows).nonzero()[:, 0]
+        idx = (words[None] == old[r, None]).float().argmax(1)
+        obj[r, pos[r]] = words[(idx + torch.randint(1, len(words), (len(r),), device=dev)) % len(words)]
+    out = act.clone()
+    out[rows, 2:5] = obj[rows]
+    match = (names[..., :3] == obj[:, None]).all(-1)                               # (B, M): the new name's object
+    target = torch.where(match.any(1, keepdim=True), xy[torch.arange(B), match.float().argmax(1)], float("nan"))
+    return out, target, rows
+
+
+def policy_loss(policy, b, goal_dropout=0.0, absent_share=0.0):
     """Cross-entropy of the expert pick and place pixels (App. E); the place pass sees the expert pick.
     goal_dropout (multimodal only): the chance that a sample's goal image is x_t itself, i.e. carries no
-    information, so the words must suffice when an imagined subgoal is poor."""
+    information, so the words must suffice when an imagined subgoal is poor. absent_share (not in the paper, needs
+    the absent output): that share of the pick pass reads words naming another object (`swap_object_word`), with
+    x_t as its goal image, and its target is that object or the absent output; the place pass keeps the true words."""
     S = b["x_t"].shape[-1]
     text = b["instr"] if policy.mode == "instruction" else b["act"]
     zero = torch.zeros(len(b["x_t"]), 1, S, S, device=b["x_t"].device)
@@ -1006,9 +1038,16 @@ def policy_loss(policy, b, goal_dropout=0.0):
     if policy.mode == "multimodal" and goal_dropout > 0:
         drop = torch.rand(len(goal), 1, 1, 1, device=goal.device) < goal_dropout
         goal = torch.where(drop, b["x_t"], goal)
-    lp = policy(b["x_t"], goal, text, zero)
-    lq = policy(b["x_t"], goal, text, Policy.heatmap(b["pick"], S))
-    return F.cross_entropy(lp, _xy_to_pixel(b["pick"], S)) + F.cross_entropy(lq, _xy_to_pixel(b["place"], S))
+    pick_text, pick_goal, pick_target = text, goal, _xy_to_pixel(b["pick"], S)
+    if absent_share > 0 and policy.absent is not None:
+        pick_text, xy, swapped = swap_object_word(b["act"], b["obj_name"], b["obj_xy"], absent_share)
+        pick_goal = torch.where(swapped[:, None, None, None], b["x_t"], goal) if policy.uses_goal else goal
+        absent = torch.full_like(pick_target, S * S)
+        pick_target = torch.where(swapped, torch.where(xy[:, 0].isnan(), absent, _xy_to_pixel(xy.nan_to_num(), S)),
+                                  pick_target)
+    lp = policy(b["x_t"], pick_goal, pick_text, zero)
+    lq = policy(b["x_t"], goal, text, Policy.heatmap(b["pick"], S))[:, :S * S]
+    return F.cross_entropy(lp, pick_target) + F.cross_entropy(lq, _xy_to_pixel(b["place"], S))
 
 # ----------------------------------------------------------------------------- data
 
@@ -1077,7 +1116,7 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",
                 "use_spatial", "ar", "maskgit_steps", "query_from_image", "query_locality", "copy_logit"),
-    "policy": ("image_size", "policy_width", "policy_coords"),
+    "policy": ("image_size", "policy_width", "policy_coords", "policy_absent"),
 }
 _PRETRAIN = ("seed", "amp", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
              "caption_weight", "train_spatial", "grid_pos_init", "maskgit_steps")
@@ -1089,7 +1128,7 @@ TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed w
     "semantic": ("seed", "amp", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
     "planner_dagger": (*_LAST, "dagger_steps"),
-    "policy": ("seed", "amp", "episodes", "batch", "policy_steps", "goal_dropout", "policy_goal"),   # tables share it
+    "policy": ("seed", "amp", "episodes", "batch", "policy_steps", "goal_dropout", "policy_goal", "policy_absent"),
 }
 
 
@@ -1485,7 +1524,8 @@ def train_policy(cfg, mode, D, pol=None, steps=None, probe=None):
     pol = Policy(cfg, mode).to(cfg.device) if fresh else pol.train()
     draw = _sampler(len(D["x_t"]), cfg.batch, cfg.seed + 5 + (0 if fresh else len(D["x_t"])))   # each round: new batches
     trace, curve = _loop(pol, steps or cfg.policy_steps, 2e-3, f"policy-{mode}",
-                         lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout), cfg,
+                         lambda s: policy_loss(pol, batch_of(D, draw(), cfg.device), cfg.goal_dropout,
+                                               cfg.policy_absent), cfg,
                          probe=probe and (lambda: probe(pol)))
     return pol, {"loss": trace[-20:], **({"heldout_curve": curve} if probe else {})}
 
@@ -1553,19 +1593,22 @@ def consensus_scores(x, cand):
 
 @torch.no_grad()
 def policy_scores(policy, x, act, goal=None):
-    """Not in the paper: how surely the low-level policy grounds each candidate's words (B, K, L) in x_t: the
-    log-probability of its argmax pick plus that of its argmax place given that pick. The policy reads the table at
-    full resolution (it finds the named tile where the planner cannot read it), and words naming a tile that is not
-    there have no sharp pick. goal (B, K, 3, S, S): each candidate's subgoal image; None: x_t itself, i.e. the words
-    alone (the multimodal policy trains with goal dropout for this). (B, K)"""
+    """Not in the paper: whether the low-level policy can ground each candidate's words (B, K, L) in x_t. The policy
+    reads the table at full resolution, where the planner cannot read a tile's letter. With the absent output
+    (policy_absent > 0): log P(the named object is on the table); without it: the log-probability of its argmax pick
+    plus that of its argmax place given that pick (its confidence). goal (B, K, 3, S, S): each candidate's subgoal
+    image; None: x_t itself, i.e. the words alone (the multimodal policy trains with goal dropout for this). (B, K)"""
     B, K = act.shape[:2]
     S = x.shape[-1]
     x_k = x.repeat_interleave(K, 0)                                                 # (B*K, 3, S, S)
     g = x_k if goal is None else goal.flatten(0, 1)
     words = act.flatten(0, 1)
-    pick = F.log_softmax(policy(x_k, g, words, torch.zeros_like(x_k[:, :1])), -1).max(-1)      # (B*K,) each
-    place = F.log_softmax(policy(x_k, g, words, Policy.heatmap(_pixel_to_xy(pick.indices, S), S)), -1).max(-1)
-    return (pick.values + place.values).view(B, K)
+    pick = F.log_softmax(policy(x_k, g, words, torch.zeros_like(x_k[:, :1])), -1)  # (B*K, S*S [+ 1])
+    if policy.absent is not None:
+        return pick[:, :S * S].logsumexp(-1).view(B, K)
+    best = pick.max(-1)
+    place = F.log_softmax(policy(x_k, g, words, Policy.heatmap(_pixel_to_xy(best.indices, S), S)), -1).max(-1)
+    return (best.values + place.values).view(B, K)
 
 
 class System:

@@ -1225,6 +1225,57 @@ def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_pl
     assert np.isclose(alone.item(), evlp.policy_scores(pol, b["x_t"], words)[1, 2].item(), atol=1e-4)
 
 
+def test_swap_object_word_changes_one_word_of_the_name_and_finds_where_the_new_name_is(parts):
+    """swap_object_word changes exactly one of the object's three words, to another word of its kind, on the picking
+    rows it draws; the target is the centre of the pickable object so named, NaN (absent) where none is; the policy's
+    absent output adds one logit that act() never picks, and policy_loss with absent_share is the pick pass's
+    cross-entropy on the swapped words (absent or the other object) plus the true place pass's (a hand-built loss)."""
+    cfg, D, tok, sem = parts
+    b = evlp.batch_of(D, torch.arange(len(D["x_t"])))
+    torch.manual_seed(0)
+    out, xy, rows = evlp.swap_object_word(b["act"], b["obj_name"], b["obj_xy"], 0.6)
+    assert rows.any() and (~rows).any() and torch.equal(out[~rows], b["act"][~rows])
+    changed = out[rows] != b["act"][rows]
+    assert (changed.sum(1) == 1).all() and not changed[:, :2].any() and not changed[:, 5:].any()
+    kinds = [set(evlp._COLOR_IDS.tolist()), set(evlp._LETTER_IDS.tolist()), {evlp.VOCAB.stoi[w] for w in envs.SIZES}]
+    for old, new in zip(b["act"][rows][changed].tolist(), out[rows][changed].tolist()):
+        assert any(old in k and new in k for k in kinds) and old != new
+    for r in rows.nonzero()[:, 0].tolist():
+        names = [evlp.VOCAB.decode(n.tolist()) for n in b["obj_name"][r]]
+        name = evlp.VOCAB.decode(out[r, 2:5].tolist())
+        if name in names:
+            assert torch.equal(xy[r], b["obj_xy"][r, names.index(name)])
+        else:
+            assert xy[r].isnan().all()
+    c = evlp.replace(cfg, policy_absent=0.5)
+    pol = evlp.Policy(c, "multimodal")
+    S = b["x_t"].shape[-1]
+    zero = torch.zeros(len(b["x_t"]), 1, S, S)
+    logits = pol(b["x_t"], b["x_next"], b["act"], zero)
+    assert logits.shape == (len(b["x_t"]), S * S + 1)
+    with torch.no_grad():
+        pol.absent.bias.fill_(1e4)   # act() reads the table's pixels only, however sure the absent output is
+        pick, _ = pol.act(b["x_t"][:2], b["x_next"][:2], b["act"][:2])
+        pol.absent.bias.zero_()
+    assert torch.equal(pick, evlp._pixel_to_xy(logits[:2, :S * S].argmax(-1), S))
+    assert evlp.Policy(c, "instruction").absent is None and evlp.Policy(c, "image").absent is None
+    torch.manual_seed(3)
+    loss = evlp.policy_loss(pol, b, goal_dropout=0.0, absent_share=0.6)
+    torch.manual_seed(3)
+    out, xy, rows = evlp.swap_object_word(b["act"], b["obj_name"], b["obj_xy"], 0.6)
+    target = torch.where(rows, torch.where(xy[:, 0].isnan(), S * S, evlp._xy_to_pixel(xy.nan_to_num(), S)),
+                         evlp._xy_to_pixel(b["pick"], S))
+    goal = torch.where(rows[:, None, None, None], b["x_t"], b["x_next"])
+    lp = pol(b["x_t"], goal, out, zero)
+    lq = pol(b["x_t"], b["x_next"], b["act"], evlp.Policy.heatmap(b["pick"], S))[:, :S * S]
+    hand = torch.nn.functional.cross_entropy(lp, target) + torch.nn.functional.cross_entropy(lq, evlp._xy_to_pixel(b["place"], S))
+    assert torch.isclose(loss, hand, atol=1e-5)
+    score = evlp.policy_scores(pol.eval(), b["x_t"][:3], b["act"][:3, None])   # log P(present)
+    with torch.no_grad():
+        p = torch.softmax(pol(b["x_t"][:3], b["x_t"][:3], b["act"][:3], zero[:3]), -1)
+    assert torch.allclose(score[:, 0].exp(), 1 - p[:, -1], atol=1e-5)
+
+
 def test_sft_idm_weight_adds_the_idm_loss_to_the_sft_and_rsft_steps(parts, monkeypatch):
     """With sft_idm_weight = w an SFT (RSFT) step's loss is the step's loss without it plus w * idm_loss on the same
     batch; pretraining is unchanged (it has the IDM term already)."""

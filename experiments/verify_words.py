@@ -37,7 +37,7 @@ from verify_subgoals import closed_loop  # noqa: E402  (this script's folder is 
 def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
     """The held-out reading: exact words of the greedy candidate, of each scorer's pick and of the best of K."""
     torch.manual_seed(0)   # the same samples on a rerun
-    exact, scores = [], {"likelihood": [], "idm": [], "idm_pretrain": [], "consensus": []}
+    exact, on_table, scores = [], [], {"likelihood": [], "idm": [], "idm_pretrain": [], "consensus": []}
     if policy is not None:
         scores.update(policy=[], policy_imagined=[])
     for i in range(0, len(b["x_t"]), chunk):
@@ -45,6 +45,8 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
         words = evlp.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
         goal, loglik = evlp.imagined_subgoals(model, tok, c["x_t"], c["instr"], words)
         exact.append((words == c["act"][:, None]).all(-1).numpy())                       # (B, K)
+        # the candidate's object is one of the pickable objects on the table (a picking action's words 2-4)
+        on_table.append((words[:, :, None, 2:5] == c["obj_name"][:, None, :, :3]).all(-1).any(-1).numpy())
         scores["likelihood"].append(loglik.numpy())
         scores["consensus"].append(evlp.consensus_scores(c["x_t"], goal).numpy())   # the move most candidates imagine
         for name, m in (("idm", model), ("idm_pretrain", pretrained)):
@@ -52,7 +54,7 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
         if policy is not None:   # the policy grounds the words alone, and with each one's imagined subgoal
             scores["policy"].append(evlp.policy_scores(policy, c["x_t"], words).numpy())
             scores["policy_imagined"].append(evlp.policy_scores(policy, c["x_t"], words, goal).numpy())
-    exact, tasks = np.concatenate(exact), list(b["task"])
+    exact, on_table, tasks = np.concatenate(exact), np.concatenate(on_table), list(b["task"])
     rows = np.arange(len(exact))
     picks = {name: np.concatenate(s).argmax(1) for name, s in scores.items()}
     picks["idm_plus_likelihood"] = (np.concatenate(scores["idm"]) + np.concatenate(scores["likelihood"])).argmax(1)
@@ -61,14 +63,25 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
     if policy is not None:
         picks["policy_plus_likelihood"] = (np.concatenate(scores["policy"])
                                            + np.concatenate(scores["likelihood"])).argmax(1)
+        if policy.absent is not None:   # the likeliest candidate whose object the policy finds (P > 1/2), else greedy
+            present = np.concatenate(scores["policy"]) > np.log(0.5)
+            picks["likelihood_if_present"] = np.where(present.any(1), np.where(
+                present, np.concatenate(scores["likelihood"]), -np.inf).argmax(1), 0)
     out = {"k": k, "transitions": len(exact),
-           "greedy": {"exact": float(exact[:, 0].mean()), "family": evlp.per_family(exact[:, 0], tasks)},
+           "greedy": {"exact": float(exact[:, 0].mean()), "family": evlp.per_family(exact[:, 0], tasks),
+                      "on_table": float(on_table[:, 0].mean())},
+           "any_on_table": float(on_table.any(1).mean()),
            "sample_mean": {"exact": float(exact[:, 1:].mean())},
            "best_of_k": {"exact": float(exact.any(1).mean()), "family": evlp.per_family(exact.any(1), tasks)}}
     for name, pick in picks.items():
         hit = exact[rows, pick]
         out[name] = {"exact": float(hit.mean()), "family": evlp.per_family(hit, tasks),
-                     "keeps_greedy": float(np.mean(pick == 0))}
+                     "keeps_greedy": float(np.mean(pick == 0)), "on_table": float(on_table[rows, pick].mean())}
+    if policy is not None and policy.absent is not None:   # the absent output as a detector, over all candidates
+        present = np.concatenate(scores["policy"]) > np.log(0.5)
+        out["present_detector"] = {"accuracy": float(np.mean(present == on_table)),
+                                   "on_table_found": float(present[on_table].mean()),
+                                   "absent_found": float((~present[~on_table]).mean())}
     return out
 
 
@@ -97,8 +110,8 @@ def main():
             evlp.load_ckpt(os.path.join("runs", run, "planner_pretrain.pt"), {"planner": pretrained}, cfg, "planner")
             out[key] = h = heldout(evlp.heldout_batch(V, 256), planner, pretrained, tok, args.k, pol)
             print(f"{run} {key}: exact words greedy {h['greedy']['exact']:.3f}, best of K {h['best_of_k']['exact']:.3f}; "
-                  "picked by " + ", ".join(f"{n} {h[n]['exact']:.3f}" for n in h if isinstance(h[n], dict)
-                                           and n not in ("greedy", "sample_mean", "best_of_k")))
+                  "picked by " + ", ".join(f"{n} {h[n]['exact']:.3f}" for n in h
+                                           if isinstance(h[n], dict) and "keeps_greedy" in h[n]))
             json.dump(res, open(args.out, "w"), indent=1)
         for by in loops:
             key = f"loop_{by}_k{args.k}"
