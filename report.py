@@ -1706,6 +1706,57 @@ def verify_words(r, name="verify_words.json"):
                                             f"{sum(x > 0 for x in g)} of {len(g)})" for s, g in gain.items()) + "."]
     return out + ["", VERIFY_WORDS_READING] if VERIFY_WORDS_READING else out
 
+POLICY_WORDS_INTRO = (
+    "The pipeline's policy metric gives the multimodal policy the true next frame as its goal image, which shows which "
+    "object moved and where. Here the same 512 held-out transitions are also read with x_t as the goal image, the words "
+    "alone (`pick_words_only`; the policy trains with goal dropout 0.5 for this), and `--policy_absent` (not in the "
+    "paper) adds an absent output to the pick, trained on that share of each batch with one word of the object's name "
+    "changed (`evlp.swap_object_word`: colour, letter or size; the target is the object so named, or absent). Its detector "
+    "on the held-out words: the demo's words found present, and swapped words naming nothing on the table found absent. "
+    "Every run is today's default at seed 0 with only the policy retrained: its demos, tokenizer, semantic encoder and "
+    "planner files copied from `default_amd51` (`python evlp.py --name default_amd51`) into the run dir, then `python "
+    "evlp.py --name <run> --policy_steps N [--policy_absent q]`.")
+POLICY_WORDS_READING = ""
+
+
+def policy_words(r):
+    """Does the policy read its words, and can it tell the planner's words name nothing? (experiments/policy_words.py)"""
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    out = [f"### Does the policy read its words? {commands} (`results/policy_words.json`, `results/pipeline_"
+           "{default,absent,absent2,absent3,p3600}_amd51.json`)",
+           f"Measured on {machine(r)}. {POLICY_WORDS_INTRO}", "",
+           header("run", "policy_absent", "policy steps", "pick, next frame as goal", "pick, words only",
+                  *(f"words only: {x}" for x in FAMILIES), "present found (letters)", "absent found (letters)", "SR",
+                  "LA valid")]
+    letters = ("shape", "orders", "spell")
+    for run, v in r["runs"].items():
+        det = [f"{f(v[k]['all'], 2)} ({f(statistics.mean(v[k][x] for x in letters), 2)})" if k in v else "-"
+               for k in ("present_found", "absent_found")]
+        out.append(row(run, v["policy_absent"], v["policy_steps"], f(v["pick_goal_next"]["all"]),
+                       f(v["pick_words_only"]["all"]), *(f(v["pick_words_only"][x], 2) for x in FAMILIES), *det,
+                       f(v["sr"]), f(v["valid"])))
+    vw = load("verify_words.json")["runs"]
+    picked = [n for n in r["runs"] if "policy" in vw.get(n, {}).get("heldout_k8", {})]
+    if picked:
+        out += ["", "The same runs' words (`python experiments/verify_words.py --runs " + ",".join(picked) + "`, "
+                "`results/verify_words.json`): the greedy words and 7 samples on 256 held-out transitions; exact words and "
+                "the share naming an object on the table, for the greedy words, the likeliest candidate the absent output "
+                "finds present (else the greedy words), likelihood + log P(present) (without the absent output: + the "
+                "policy's log-probability of its argmax pick and place), and any candidate (best of K / any on the table).",
+                "", header("run", "greedy exact / on table", "likelihood if present", "policy + likelihood",
+                           "detector on the candidates: accuracy, present found, absent found", "best of K / any on table")]
+        for n in picked:
+            h = vw[n]["heldout_k8"]
+            lip = h.get("likelihood_if_present")
+            d = h.get("present_detector")
+            out.append(row(n, f"{f(h['greedy']['exact'])} / {f(h['greedy']['on_table'], 2)}",
+                           f"{f(lip['exact'])} / {f(lip['on_table'], 2)}" if lip else "-",
+                           f"{f(h['policy_plus_likelihood']['exact'])} / {f(h['policy_plus_likelihood']['on_table'], 2)}",
+                           f"{f(d['accuracy'], 2)}, {f(d['on_table_found'], 2)}, {f(d['absent_found'], 2)}" if d else "-",
+                           f"{f(h['best_of_k']['exact'])} / {f(h['any_on_table'], 2)}"))
+    return out + ["", POLICY_WORDS_READING] if POLICY_WORDS_READING else out
+
+
 def soak(r):
     return [f"### Soak: `{r['command']}` (`results/soak.json`): the quick pipeline {len(r['runs'])} times in one process",
             "Seconds " + " / ".join(f"{x['seconds']:.0f}" for x in r["runs"]) + "; RSS after each run "
@@ -1912,6 +1963,7 @@ def report():
                section(verify_subgoals, "verify_subgoals.json"),
                sft_idm(),
                section(verify_words, "verify_words.json"),
+               section(policy_words, "policy_words.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
                        "bench_default_amd47.json"),
                section(profile_flops, "profile_flops.json"),
