@@ -1658,7 +1658,9 @@ VERIFY_WORDS_INTRO = ("The greedy words are the planner's weakest part, and samp
                       "pretraining (`idm_pretrain`); consensus of its imagined image with the other candidates' (each one's "
                       "mean dynamic reward against the others, `consensus`); IDM + likelihood. 256 held-out demo transitions "
                       "over all 20 tasks, exact match with the demo's words. Session 50: the six AVX-512 runs of today's default "
-                      "(float32 and `--amp true`, seeds 0-2) and the `sftidm_*` runs of the previous section.")
+                      "(float32 and `--amp true`, seeds 0-2) and the `sftidm_*` runs of the previous section. Session 51 added "
+                      "`default_amd51` and its policy variants (the next section) on the AMD EPYC @ 2445 MHz; the machine "
+                      "line names the latest invocation's host (no timing is read here).")
 VERIFY_WORDS_READING = (
     "Reading: among the greedy words and 7 samples the demo's words are there in 0.512-0.551 of the held-out transitions "
     "against the greedy words' 0.324-0.367 (the six runs of today's default), on the letter families 0.15-0.30 against "
@@ -1716,7 +1718,23 @@ POLICY_WORDS_INTRO = (
     "Every run is today's default at seed 0 with only the policy retrained: its demos, tokenizer, semantic encoder and "
     "planner files copied from `default_amd51` (`python evlp.py --name default_amd51`) into the run dir, then `python "
     "evlp.py --name <run> --policy_steps N [--policy_absent q]`.")
-POLICY_WORDS_READING = ""
+POLICY_WORDS_READING = (
+    "Reading (seed 0, one run per row): the default policy picks the right object from its words alone in 0.270 of the "
+    "held-out transitions (letter families 0.08 / 0.02 / 0.03) against 0.998 with the true next frame: it executes the "
+    "goal image and barely reads its words, so a generated subgoal that does not show the move leaves it guessing. "
+    "Name-swapped words make it read them: 0.461 at the same 1,200 steps with a quarter of each batch swapped, 0.740 at "
+    "3,600 steps with half (0.604 at 3,600 steps without swaps); the stacking, sort and matching families reach "
+    "0.97-1.00, the letter families stay at 0.30-0.46 even at 10,800 steps. The absent output learns colours and sizes "
+    "(at 3,600 and 10,800 steps, present found 0.90-1.00 and absent found 0.93-1.00 there) but not letters: on the "
+    "letter families it calls the demo's own tile absent as often as a swapped one (present found 0.20-0.32, absent "
+    "found 0.83-0.95). As a verifier of the planner's words it therefore finds nothing: the likeliest candidate it "
+    "finds present is exact in 0.301-0.305 of the held-out transitions, the greedy words in 0.309, while the same rule "
+    "with the table's true object list would reach 0.375, the whole gain in the letter families (0.04 -> 0.20 exact), "
+    "where neither the planner nor the policy reads the glyph. SR, one seed: 0.125 at the default, 0.124 / 0.136 / "
+    "0.161 with the absent output at 1,200 / 3,600 / 10,800 policy steps, 0.147 at 3,600 steps without it; that a longer "
+    "policy helps matches table 1's three-seed `evlp_policy_x3` row (0.158 +- 0.011, `results/language_policy.json`), "
+    "and one seed does not separate the swaps from the longer training. No scorer won held out, so none ran closed "
+    "loop; `policy_absent` stays 0.")
 
 
 def policy_words(r):
@@ -1741,16 +1759,20 @@ def policy_words(r):
         out += ["", "The same runs' words (`python experiments/verify_words.py --runs " + ",".join(picked) + "`, "
                 "`results/verify_words.json`): the greedy words and 7 samples on 256 held-out transitions; exact words and "
                 "the share naming an object on the table, for the greedy words, the likeliest candidate the absent output "
-                "finds present (else the greedy words), likelihood + log P(present) (without the absent output: + the "
-                "policy's log-probability of its argmax pick and place), and any candidate (best of K / any on the table).",
-                "", header("run", "greedy exact / on table", "likelihood if present", "policy + likelihood",
-                           "detector on the candidates: accuracy, present found, absent found", "best of K / any on table")]
+                "finds present (else the greedy words), the same rule with the table's true object list (a perfect detector), "
+                "likelihood + log P(present) (without the absent output: + the policy's log-probability of its argmax pick "
+                "and place), and any candidate (best of K / any on the table); in brackets the letter families' exact.",
+                "", header("run", "greedy exact / on table (letters)", "likelihood if present", "likelihood if on table",
+                           "policy + likelihood", "detector on the candidates: accuracy, present found, absent found",
+                           "best of K / any on table")]
         for n in picked:
             h = vw[n]["heldout_k8"]
             lip = h.get("likelihood_if_present")
             d = h.get("present_detector")
-            out.append(row(n, f"{f(h['greedy']['exact'])} / {f(h['greedy']['on_table'], 2)}",
-                           f"{f(lip['exact'])} / {f(lip['on_table'], 2)}" if lip else "-",
+            def cell(p):
+                return (f"{f(p['exact'])} / {f(p['on_table'], 2)} "
+                        f"({f(statistics.mean(p['family'][x] for x in ('shape', 'orders', 'spell')), 2)})")
+            out.append(row(n, cell(h["greedy"]), cell(lip) if lip else "-", cell(h["likelihood_if_on_table"]),
                            f"{f(h['policy_plus_likelihood']['exact'])} / {f(h['policy_plus_likelihood']['on_table'], 2)}",
                            f"{f(d['accuracy'], 2)}, {f(d['on_table_found'], 2)}, {f(d['absent_found'], 2)}" if d else "-",
                            f"{f(h['best_of_k']['exact'])} / {f(h['any_on_table'], 2)}"))

@@ -10,7 +10,10 @@ inverse dynamics model scores whether that image shows those words happening: lo
 was trained; SFT forgets it unless --sft_idm_weight keeps it). Words naming an object that is not there, or a move
 that cannot happen, should imagine an image that does not show them. A third scorer needs no IDM: the candidates'
 consensus, each imagined image's mean dynamic reward against the others' (`evlp.consensus_scores`), a vote over
-the imagined moves; and the planner's own likelihood of the words.
+the imagined moves; and the planner's own likelihood of the words. With the run's learned policy (session 51): how
+surely it grounds each candidate's words alone in x_t (`evlp.policy_scores`); with its absent output
+(`--policy_absent`), the likeliest candidate whose named object it finds on the table, against the same rule with the
+table's true object list (`likelihood_if_on_table`: what a perfect detector of the named object reaches).
 
 Held out (demo episodes the run never trained on, 256 transitions over all 20 tasks): exact match of the picked
 words with the demo's per scorer, per family, against the greedy words and against the best of the K (any
@@ -57,6 +60,9 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
     exact, on_table, tasks = np.concatenate(exact), np.concatenate(on_table), list(b["task"])
     rows = np.arange(len(exact))
     picks = {name: np.concatenate(s).argmax(1) for name, s in scores.items()}
+    # what a perfect detector of the named object would reach: the likeliest candidate on the table, else the greedy one
+    lik = np.concatenate(scores["likelihood"])
+    picks["likelihood_if_on_table"] = np.where(on_table.any(1), np.where(on_table, lik, -np.inf).argmax(1), 0)
     picks["idm_plus_likelihood"] = (np.concatenate(scores["idm"]) + np.concatenate(scores["likelihood"])).argmax(1)
     picks["idm_pretrain_plus_likelihood"] = (np.concatenate(scores["idm_pretrain"])
                                              + np.concatenate(scores["likelihood"])).argmax(1)
@@ -104,7 +110,7 @@ def main():
         out = res["runs"].setdefault(run, {})
         out.update(pipeline_sr=m["eval"]["sr_mean"], pipeline_sr_family=m["eval"]["sr_family"])
         key = f"heldout_k{args.k}"
-        if "policy" not in out.get(key, {}):   # readings from before the policy scorers are redone (same samples)
+        if "likelihood_if_on_table" not in out.get(key, {}):   # older readings are redone (the same samples)
             _, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
             pretrained = copy.deepcopy(planner)
             evlp.load_ckpt(os.path.join("runs", run, "planner_pretrain.pt"), {"planner": pretrained}, cfg, "planner")
