@@ -1593,11 +1593,12 @@ def consensus_scores(x, cand):
 
 @torch.no_grad()
 def policy_scores(policy, x, act, goal=None):
-    """Not in the paper: whether the low-level policy can ground each candidate's words (B, K, L) in x_t. The policy
-    reads the table at full resolution, where the planner cannot read a tile's letter. With the absent output
-    (policy_absent > 0): log P(the named object is on the table); without it: the log-probability of its argmax pick
-    plus that of its argmax place given that pick (its confidence). goal (B, K, 3, S, S): each candidate's subgoal
-    image; None: x_t itself, i.e. the words alone (the multimodal policy trains with goal dropout for this). (B, K)"""
+    """Not in the paper: whether the low-level policy can ground each candidate's words (B, K, L) in x_t; it reads the
+    table at full resolution (trained with the absent output it reads colours and sizes, not letters: RESULTS.md,
+    "Does the policy read its words?"). With the absent output (policy_absent > 0): log P(the named object is on the
+    table); without it: the log-probability of its argmax pick plus that of its argmax place given that pick (its
+    confidence). goal (B, K, 3, S, S): each candidate's subgoal image; None: x_t itself, i.e. the words alone (the
+    multimodal policy trains with goal dropout for this). (B, K)"""
     B, K = act.shape[:2]
     S = x.shape[-1]
     x_k = x.repeat_interleave(K, 0)                                                 # (B*K, 3, S, S)
@@ -1619,8 +1620,8 @@ class System:
     the learned policy samples its pick from its heatmap instead (with retry too: both). verify = K > 1 (not in the
     paper; words and images only): the subgoal is the best of K one-pass candidates (`subgoal_candidates`, samples at
     verify_temperature) by `verify_by`: "idm" (the planner's own IDM, `idm_scores`), "consensus"
-    (`consensus_scores`) or "policy" (the learned policy's confidence given each image, `policy_scores`), instead of
-    the argmax image. verify_words = K > 1 (not in the paper): the words are the best
+    (`consensus_scores`) or "policy" (`policy_scores` given each image: the learned policy's confidence, or with its
+    absent output P(the words' object is there)), instead of the argmax image. verify_words = K > 1 (not in the paper): the words are the best
     of K candidates (`word_candidates`: the greedy words and K - 1 samples), each with its imagined argmax subgoal
     (`imagined_subgoals`), by the same scorers: the IDM's log P(words | x_t, imagined image), the imagined images'
     consensus, or how surely the policy grounds the words alone in x_t; the chosen candidate's image is the subgoal."""
