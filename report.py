@@ -1765,13 +1765,12 @@ def policy_words(r):
                 "", header("run", "greedy exact / on table (letters)", "likelihood if present", "likelihood if on table",
                            "policy + likelihood", "detector on the candidates: accuracy, present found, absent found",
                            "best of K / any on table")]
+        def cell(p):   # exact / on the table (the letter families' exact)
+            return f"{f(p['exact'])} / {f(p['on_table'], 2)} ({f(statistics.mean(p['family'][x] for x in letters), 2)})"
         for n in picked:
             h = vw[n]["heldout_k8"]
             lip = h.get("likelihood_if_present")
             d = h.get("present_detector")
-            def cell(p):
-                return (f"{f(p['exact'])} / {f(p['on_table'], 2)} "
-                        f"({f(statistics.mean(p['family'][x] for x in ('shape', 'orders', 'spell')), 2)})")
             out.append(row(n, cell(h["greedy"]), cell(lip) if lip else "-", cell(h["likelihood_if_on_table"]),
                            f"{f(h['policy_plus_likelihood']['exact'])} / {f(h['policy_plus_likelihood']['on_table'], 2)}",
                            f"{f(d['accuracy'], 2)}, {f(d['on_table_found'], 2)}, {f(d['absent_found'], 2)}" if d else "-",

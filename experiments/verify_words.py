@@ -58,21 +58,18 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
             scores["policy"].append(evlp.policy_scores(policy, c["x_t"], words).numpy())
             scores["policy_imagined"].append(evlp.policy_scores(policy, c["x_t"], words, goal).numpy())
     exact, on_table, tasks = np.concatenate(exact), np.concatenate(on_table), list(b["task"])
-    rows = np.arange(len(exact))
-    picks = {name: np.concatenate(s).argmax(1) for name, s in scores.items()}
-    # what a perfect detector of the named object would reach: the likeliest candidate on the table, else the greedy one
-    lik = np.concatenate(scores["likelihood"])
-    picks["likelihood_if_on_table"] = np.where(on_table.any(1), np.where(on_table, lik, -np.inf).argmax(1), 0)
-    picks["idm_plus_likelihood"] = (np.concatenate(scores["idm"]) + np.concatenate(scores["likelihood"])).argmax(1)
-    picks["idm_pretrain_plus_likelihood"] = (np.concatenate(scores["idm_pretrain"])
-                                             + np.concatenate(scores["likelihood"])).argmax(1)
-    if policy is not None:
-        picks["policy_plus_likelihood"] = (np.concatenate(scores["policy"])
-                                           + np.concatenate(scores["likelihood"])).argmax(1)
-        if policy.absent is not None:   # the likeliest candidate whose object the policy finds (P > 1/2), else greedy
-            present = np.concatenate(scores["policy"]) > np.log(0.5)
-            picks["likelihood_if_present"] = np.where(present.any(1), np.where(
-                present, np.concatenate(scores["likelihood"]), -np.inf).argmax(1), 0)
+    scores = {name: np.concatenate(s) for name, s in scores.items()}                   # (N, K) each
+    rows, lik = np.arange(len(exact)), scores["likelihood"]
+
+    def likeliest_where(mask):   # the likeliest candidate the mask admits; the greedy one where it admits none
+        return np.where(mask.any(1), np.where(mask, lik, -np.inf).argmax(1), 0)
+    picks = {name: s.argmax(1) for name, s in scores.items()}
+    picks["likelihood_if_on_table"] = likeliest_where(on_table)   # what a perfect detector of the named object reaches
+    for name in ("idm", "idm_pretrain") + (("policy",) if policy is not None else ()):
+        picks[f"{name}_plus_likelihood"] = (scores[name] + lik).argmax(1)
+    present = scores["policy"] > np.log(0.5) if policy is not None and policy.absent is not None else None
+    if present is not None:   # the likeliest candidate whose object the policy's absent output finds (P > 1/2)
+        picks["likelihood_if_present"] = likeliest_where(present)
     out = {"k": k, "transitions": len(exact),
            "greedy": {"exact": float(exact[:, 0].mean()), "family": evlp.per_family(exact[:, 0], tasks),
                       "on_table": float(on_table[:, 0].mean())},
@@ -83,8 +80,7 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
         hit = exact[rows, pick]
         out[name] = {"exact": float(hit.mean()), "family": evlp.per_family(hit, tasks),
                      "keeps_greedy": float(np.mean(pick == 0)), "on_table": float(on_table[rows, pick].mean())}
-    if policy is not None and policy.absent is not None:   # the absent output as a detector, over all candidates
-        present = np.concatenate(scores["policy"]) > np.log(0.5)
+    if present is not None:   # the absent output as a detector, over all candidates
         out["present_detector"] = {"accuracy": float(np.mean(present == on_table)),
                                    "on_table_found": float(present[on_table].mean()),
                                    "absent_found": float((~present[~on_table]).mean())}
