@@ -142,6 +142,11 @@ class Config:
         if self.policy_goal != "true" and (self.ar or self.maskgit_steps):
             raise ValueError(f"policy_goal={self.policy_goal!r} reads the one-pass head's teacher-forced subgoals, "
                              "not AR / MaskGIT's")
+        for a, b in (("image_size", "tok_down"), ("tok_bits", "head_bits"), ("d_model", "n_head")):
+            if getattr(self, a) % getattr(self, b):   # else a shape error deep in a stage, or bits silently dropped
+                raise ValueError(f"{a} ({getattr(self, a)}) must be a multiple of {b} ({getattr(self, b)})")
+        if self.grid % self.group:
+            raise ValueError(f"the token grid ({self.grid} = image_size / tok_down) must be a multiple of group ({self.group})")
 
     @property
     def grid(self):                 # tokenizer token grid side

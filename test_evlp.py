@@ -938,7 +938,7 @@ def test_policy_training_logs_its_heldout_probe_nine_times_along_the_schedule(pa
     assert "heldout_curve" not in evlp.train_policy(cfg, "language", D)[1]
 
 
-def test_a_misspelt_choice_fails_before_any_stage_trains(tmp_path, monkeypatch):
+def test_a_misspelt_choice_or_shapes_that_do_not_divide_fail_before_any_stage_trains(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     for field, bad in (("policy", "multi"), ("policy_goal", "gen"), ("reward", "dynamc")):
         with pytest.raises(ValueError, match=f"{field} must be one of"):
@@ -948,6 +948,14 @@ def test_a_misspelt_choice_fails_before_any_stage_trains(tmp_path, monkeypatch):
     for goal in ("generated", "mixed"):
         with pytest.raises(ValueError, match="one-pass"):
             evlp.Config(policy_goal=goal, ar=True)
+    for bad, match in (({"tok_bits": 20}, "tok_bits .20. must be a multiple of head_bits"),   # 4 bits would be lost
+                       ({"image_size": 60, "tok_down": 8}, "image_size"), ({"n_head": 3}, "d_model"),
+                       ({"group": 3}, "multiple of group")):
+        with pytest.raises(ValueError, match=match):
+            evlp.Config(**bad)
+        with pytest.raises(SystemExit, match=match):
+            evlp.main([*(f"--{k}={v}" for k, v in bad.items()), "--name", "never"])
+    assert evlp.Config(tok_bits=24).n_sub == 12 and evlp.Config(tok_bits=18, head_bits=9).n_sub == 8
     assert not os.path.exists("runs")   # nothing was written
 
 
