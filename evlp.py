@@ -1317,10 +1317,10 @@ def tokenizer_metrics(tok, V, cfg):
         rec.append(tok.decode(t).cpu())
     real, rec = to_u8(x), to_u8(torch.cat(rec))
     p, s, fam = psnr(real, rec), ssim(real, rec), _family_of(V["task"])
-    counts = torch.bincount(torch.cat(ids), minlength=2 ** cfg.tok_bits).float()
+    counts = torch.unique(torch.cat(ids), return_counts=True)[1].float()   # codes used only: 2^bits may not fit
     prob = counts / counts.sum()
-    ppl = float(torch.exp(-(prob[prob > 0] * prob[prob > 0].log()).sum()))
-    return {"psnr": float(p.mean()), "ssim": float(s.mean()), "perplexity": ppl, "codes_used": int((counts > 0).sum()),
+    ppl = float(torch.exp(-(prob * prob.log()).sum()))
+    return {"psnr": float(p.mean()), "ssim": float(s.mean()), "perplexity": ppl, "codes_used": len(counts),
             "per_family": {f: {"psnr": float(p[fam == f].mean()), "ssim": float(s[fam == f].mean())}
                            for f in envs.FAMILIES if (fam == f).any()}}
 

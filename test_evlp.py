@@ -461,6 +461,20 @@ def test_targets_roundtrip_between_tokenizer_grid_and_planner_positions():
     assert torch.equal(evlp.targets_to_ids(t, cfg), ids)
 
 
+@pytest.mark.parametrize("bits,head", [(24, 8), (18, 9), (32, 8)])
+def test_wider_codebooks_roundtrip_and_are_measured_without_a_2_to_the_bits_table(parts, bits, head):
+    _, D, _, _ = parts
+    cfg = tiny_cfg(tok_bits=bits, head_bits=head)
+    ids = torch.randint(0, 2 ** bits, (2, cfg.grid, cfg.grid))
+    assert torch.equal(evlp.bits_to_ids(evlp.ids_to_bits(ids, bits)), ids)
+    t = evlp.ids_to_targets(ids, cfg)
+    assert t.shape[-1] == cfg.n_sub == 4 * bits // head and torch.equal(evlp.targets_to_ids(t, cfg), ids)
+    tok = evlp.Tokenizer(cfg).eval()
+    m = evlp.tokenizer_metrics(tok, D, cfg)   # a bincount over 2^32 codes would need 32 GiB
+    used = torch.unique(tok.encode(D["x_next"]))
+    assert m["codes_used"] == len(used) and 1 <= m["perplexity"] <= len(used) + 1e-3
+
+
 @pytest.mark.parametrize("hidden", [0, 8])
 def test_adapter_position_sees_its_g_by_g_tokens_and_one_more_ring_with_a_hidden_layer(parts, hidden):
     cfg, _, tok, sem = parts   # the spatial path alone: the semantic encoder's own 3x3 convs see further
