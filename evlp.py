@@ -60,6 +60,8 @@ class Config:
     tok_width: int = 64             # conv channels
     tok_enc_width: int = 0          # encoder (= spatial encoder) channels; 0 = tok_width (the decoder keeps tok_width)
     tok_enc_kernel: int = 1         # encoder conv kernel: 1 = each token sees only its own f x f patch (stable codes)
+    tok_dec_hidden: int = 0         # not in the paper: > 0 = the decoder reads each token's bits through a 1 x 1 MLP of this
+                                    # width first (a code's patch is a lookup more than a smooth function of its bits)
     tok_steps: int = 2000           # training steps
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
@@ -280,8 +282,10 @@ class Tokenizer(nn.Module):
         self.trunk = nn.Sequential(nn.PixelUnshuffle(f), nn.Conv2d(3 * f * f, e, k, padding=k // 2),
                                    ResBlock(e, k), ResBlock(e, k))
         self.to_bits = nn.Conv2d(e, cfg.tok_bits, 1)
-        self.decoder = nn.Sequential(nn.Conv2d(cfg.tok_bits, w, 1), ResBlock(w), ResBlock(w), nn.GELU(),
-                                     nn.Conv2d(w, 3 * f * f, 1), nn.PixelShuffle(f))
+        h = cfg.tok_dec_hidden
+        bits_in = [nn.Conv2d(cfg.tok_bits, h, 1), nn.GELU(), nn.Conv2d(h, w, 1)] if h else [nn.Conv2d(cfg.tok_bits, w, 1)]
+        self.decoder = nn.Sequential(*bits_in, ResBlock(w), ResBlock(w), nn.GELU(), nn.Conv2d(w, 3 * f * f, 1),
+                                     nn.PixelShuffle(f))
         self.out_channels = e
 
     def features(self, x):                       # (B, 3, S, S) in [0,1] -> (B, out_channels, S/f, S/f)
@@ -1116,7 +1120,8 @@ def per_family(hits, tasks):
 
 
 ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is refused on load)
-    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "head_bits"),
+    "tokenizer": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "tok_dec_hidden",
+                  "head_bits"),
     "semantic": ("image_size", "tok_down", "sem_dim", "sem_region_weight"),
     "planner": ("image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_width", "tok_enc_kernel", "sem_dim", "group",
                 "adapter_kernel", "adapter_hidden", "head_bits", "d_model", "n_layer", "n_head", "use_semantic",

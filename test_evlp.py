@@ -461,6 +461,20 @@ def test_targets_roundtrip_between_tokenizer_grid_and_planner_positions():
     assert torch.equal(evlp.targets_to_ids(t, cfg), ids)
 
 
+def test_decoder_hidden_layer_reads_each_tokens_bits_alone_and_0_is_the_old_decoder(parts):
+    cfg = parts[0]
+    mlp = evlp.Tokenizer(evlp.replace(cfg, tok_dec_hidden=40)).eval()
+    assert [type(m).__name__ for m in evlp.Tokenizer(cfg).decoder][:2] == ["Conv2d", "ResBlock"]
+    assert [m.kernel_size for m in mlp.decoder[:3:2]] == [(1, 1), (1, 1)] and mlp.decoder[0].out_channels == 40
+    ids = torch.randint(0, 2 ** cfg.tok_bits, (1, cfg.grid, cfg.grid))
+    assert mlp.decode(ids).shape == (1, 3, cfg.image_size, cfg.image_size)
+    per_token = mlp.decoder[:3](evlp.ids_to_bits(ids, cfg.tok_bits))             # (1, w, G, G) before the ResBlocks
+    other = ids.clone()
+    other[0, 0, 0] ^= 1
+    changed = (mlp.decoder[:3](evlp.ids_to_bits(other, cfg.tok_bits)) != per_token).any(1)[0]
+    assert changed[0, 0] and changed.sum() == 1                                  # the MLP sees one token's bits only
+
+
 @pytest.mark.parametrize("bits,head", [(24, 8), (18, 9), (32, 8)])
 def test_wider_codebooks_roundtrip_and_are_measured_without_a_2_to_the_bits_table(parts, bits, head):
     _, D, _, _ = parts
