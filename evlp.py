@@ -26,6 +26,7 @@ import math
 import os
 import platform
 import re
+import shlex
 import sys
 import time
 from dataclasses import asdict, dataclass, fields, replace
@@ -2032,7 +2033,7 @@ def machine():
 def record_command(res):
     """Stamp a resumable results dict with this invocation: `command` (the latest), `commands` (every invocation that
     added to it) and `machine`."""
-    command = "python " + " ".join(sys.argv)
+    command = "python " + shlex.join(sys.argv)   # quoted where a shell needs it (--variants 'a=1;b=2')
     commands = res.get("commands", [res["command"]] if "command" in res else [])
     res.update(command=command, commands=commands + [command] * (command not in commands), machine=machine())
     return res

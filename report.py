@@ -594,7 +594,8 @@ def ar_exposure(r):
 
 def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity limit?", file="tokenizer_budget.json",
                      intro=None):
-    out = [f"### {title} `{r['command']}` (`results/{file}`)", intro or
+    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    out = [f"### {title} {commands} (`results/{file}`)", intro or
            f"The LFQ tokenizer trained alone on runs/{r['run']}'s demos per variant, measured on all {r['heldout_frames']} "
            "held-out next frames (PSNR / SSIM) along its one cosine schedule (`curve`: PSNR at each probe); then Algorithm 1 "
            "with the true next frame through that tokenizer as the imagined frame (a perfect tokenizer: the real step's "
@@ -681,6 +682,34 @@ def tokenizer_kernel(r):
                             "that temperature's 26.32 in the screen above), at every family: a patch's code no longer names the patch, "
                             "so the decoder sees more codes with less meaning each. The 1 x 1 default stays.")
 
+
+
+def tokenizer_bits(r):
+    return tokenizer_budget(r, "Do more bits per token separate the patches? A codebook screen:", "tokenizer_bits.json",
+                            "The same measurements as the tables above, on " + r["machine"] + ", on runs/" + r["run"] + "'s "
+                            "demos (the default config at seed 0; its tokenizer, the `run` row, is the main job's, retrained "
+                            "in session 52 to the same 27.46 dB): 400-step runs of the default 16-bit tokenizer and of 18 "
+                            "(Open-MAGVIT2's), 24 and 32 bits per token (`tok_bits`; 18 bits with `head_bits=9`, the planner's "
+                            "sub-id split), 24 bits with the softer entropy temperature, and at the default's 2,000 steps 24 and "
+                            "32 bits, and 24 bits with the softer temperature. Reading: more bits do separate the patches (at "
+                            "2,000 steps 4,711 and 5,713 codes for the 7,193 distinct held-out patches, against 2,585 at 16 "
+                            "bits; the code assignment then allows 33.1 and 36.4 dB against 28.8), but the reconstruction "
+                            "does not follow: 27.70 and 27.77 dB against 27.46, SSIM 0.947 / 0.946 against 0.948; at 400 steps "
+                            "24.77-24.81 against 24.82. With the softer temperature 24 bits reach 29.63 dB (SSIM 0.963, bound "
+                            "33.4), where 16 bits reached 29.58 (bound 29.5; tokenizer_screen.json, the same demos): the bound "
+                            "was never what held the tokenizer under 30 dB, and the temperature's gain does not come from "
+                            "separating more patches. What is left is the decoder's training (4,000 steps: 29.89 dB).")
+
+
+def tokenizer_decoder(r):
+    return tokenizer_budget(r, "Is it the decoder's capacity? A decoder screen:", "tokenizer_decoder.json",
+                            "The same measurements, machine and run as the codebook screen: 400-step runs of the default "
+                            "tokenizer (the screen's own reference, reproduced to the digit) and of decoders that first read "
+                            "each token's bits through a 1 x 1 MLP (`tok_dec_hidden`, not in the paper: bits -> hidden -> GELU "
+                            "-> 64 channels, then the default's ResBlocks), at 16 and at 24 bits. Reading: the wider first layer "
+                            "moves PSNR by +0.39 dB at width 256 and -0.04 at 512 (25.21 / 24.78 against 24.82 at 400 steps; at 24 "
+                            "bits 25.16 against 24.77): small and not growing with the width, so the decoder's first layer "
+                            "is not what holds it back either.")
 
 def semantic_steps(r):
     out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
@@ -1788,7 +1817,8 @@ def soak(r):
 def best_tokenizers():
     """The highest held-out PSNR of any tokenizer variant trained alone: at the default's 2,000 steps, and at any budget."""
     rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json",
-                                         "tokenizer_capacity.json", "tokenizer_weighting.json", "tokenizer_kernel.json")
+                                         "tokenizer_capacity.json", "tokenizer_weighting.json", "tokenizer_kernel.json",
+                                         "tokenizer_bits.json", "tokenizer_decoder.json")
             for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]
     best = lambda rs: max(rs, key=lambda r: r[2]["psnr"])
     at_default = [r for r in rows if r[2]["tok_steps"] == 2000]
@@ -2019,6 +2049,7 @@ def report():
                section(tokenizer_budget, "tokenizer_budget.json"), section(tokenizer_screen, "tokenizer_screen.json"),
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
                section(tokenizer_weighting, "tokenizer_weighting.json"), section(tokenizer_kernel, "tokenizer_kernel.json"),
+               section(tokenizer_bits, "tokenizer_bits.json"), section(tokenizer_decoder, "tokenizer_decoder.json"),
                section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))

@@ -13,7 +13,6 @@ results/tokenizer_budget.json.
 import argparse
 import json
 import os
-import shlex
 import sys
 import time
 from dataclasses import asdict, replace
@@ -95,8 +94,8 @@ def main():
     base = evlp.config_from_dict(stored or {"name": args.run})
     D, V = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join(run, "demos.npz"))))
     res = json.load(open(args.out)) if os.path.exists(args.out) else {}
-    res.update({"command": "python " + shlex.join(sys.argv), "machine": evlp.machine(), "run": args.run,
-                "heldout_frames": len(V["x_next"])})
+    res.update({"run": args.run, "heldout_frames": len(V["x_next"])})
+    evlp.record_command(res)   # `commands`: every invocation that added variants (files before session 52: `command`)
     rows = res.setdefault("variants", {})
     if "partition_bound" not in rows.get("run", {}):   # the run's own tokenizer (rows stored before the bound gain it)
         tok = evlp.Tokenizer(base).eval()
