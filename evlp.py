@@ -138,13 +138,23 @@ class Config:
     CHOICES = {"reward": ("dynamic", "dynamic_decoded", "compress", "incompress"),
                "policy": ("language", "image", "multimodal", "instruction"), "policy_goal": ("true", "generated", "mixed")}
 
-    def __post_init__(self):   # a misspelt choice fails here, before any stage trains (SPEC section 6)
+    AT_LEAST_ONE = ("threads", "episodes", "image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel",
+                    "entropy_group", "sem_dim", "group", "head_bits", "d_model", "n_layer", "n_head", "batch", "samples",
+                    "policy_width", "eval_episodes")
+
+    def __post_init__(self):   # a misspelt choice or a bad size fails here, before any stage trains (SPEC section 6)
         for name, ok in self.CHOICES.items():
             if getattr(self, name) not in ok:
                 raise ValueError(f"{name} must be one of {', '.join(ok)}; got {getattr(self, name)!r}")
         if self.policy_goal != "true" and (self.ar or self.maskgit_steps):
             raise ValueError(f"policy_goal={self.policy_goal!r} reads the one-pass head's teacher-forced subgoals, "
                              "not AR / MaskGIT's")
+        for name in self.AT_LEAST_ONE:   # a 0 here trained on empty batches, or failed only at evaluation
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1; got {getattr(self, name)}")
+        for f in fields(self):
+            if f.type is int and getattr(self, f.name) < 0:
+                raise ValueError(f"{f.name} must be >= 0; got {getattr(self, f.name)}")
         for a, b in (("image_size", "tok_down"), ("tok_bits", "head_bits"), ("d_model", "n_head")):
             if getattr(self, a) % getattr(self, b):   # else a shape error deep in a stage, or bits silently dropped
                 raise ValueError(f"{a} ({getattr(self, a)}) must be a multiple of {b} ({getattr(self, b)})")

@@ -978,7 +978,8 @@ def test_a_misspelt_choice_or_shapes_that_do_not_divide_fail_before_any_stage_tr
             evlp.Config(policy_goal=goal, ar=True)
     for bad, match in (({"tok_bits": 20}, "tok_bits .20. must be a multiple of head_bits"),   # 4 bits would be lost
                        ({"image_size": 60, "tok_down": 8}, "image_size"), ({"n_head": 3}, "d_model"),
-                       ({"group": 3}, "multiple of group")):
+                       ({"group": 3}, "multiple of group"), ({"batch": 0}, "batch must be >= 1"),
+                       ({"eval_episodes": 0}, "eval_episodes must be >= 1"), ({"sft_steps": -1}, "sft_steps must be >= 0")):
         with pytest.raises(ValueError, match=match):
             evlp.Config(**bad)
         with pytest.raises(SystemExit, match=match):
