@@ -61,6 +61,9 @@ class Config:
     tok_width: int = 64             # conv channels
     tok_enc_width: int = 0          # encoder (= spatial encoder) channels; 0 = tok_width (the decoder keeps tok_width)
     tok_enc_kernel: int = 1         # encoder conv kernel: 1 = each token sees only its own f x f patch (stable codes)
+    tok_dec_steps: int = 0          # not in the paper: > 0 = after tok_steps, this many steps train the decoder alone on the
+                                    # encoder's codes (in the joint steps the codes move under it and it underfits)
+    tok_dec_lr: float = 3e-3        # peak learning rate of those decoder steps
     tok_dec_hidden: int = 0         # not in the paper: > 0 = the decoder reads each token's bits through a 1 x 1 MLP of this
                                     # width first (a code's patch is a lookup more than a smooth function of its bits)
     tok_steps: int = 2000           # training steps
@@ -316,13 +319,18 @@ class Tokenizer(nn.Module):
         return self.decoder(ids_to_bits(ids, self.bits)).clamp(0, 1)
 
 
-def tokenizer_loss(tok, x, cfg):
-    """L1 + MSE reconstruction (objects up-weighted) + commitment + LFQ entropy loss."""
-    recon, z = tok(x)
+def reconstruction_loss(recon, x, cfg):
+    """L1 + MSE, the objects' pixels (those off the frame's median colour) up-weighted: objects are small."""
     fg = ((x - x.flatten(2).median(-1).values[..., None, None]).abs().sum(1, keepdim=True) > 0.02).float()
     w = 1 + cfg.fg_weight * fg
     w = w / w.mean()
-    rec = (w * (recon - x).abs()).mean() + (w * (recon - x) ** 2).mean()
+    return (w * (recon - x).abs()).mean() + (w * (recon - x) ** 2).mean()
+
+
+def tokenizer_loss(tok, x, cfg):
+    """Reconstruction + commitment + LFQ entropy loss."""
+    recon, z = tok(x)
+    rec = reconstruction_loss(recon, x, cfg)
     commit = ((z - torch.where(z > 0, 1.0, -1.0)) ** 2).mean()
     ent = lfq_entropy_loss(z, cfg.entropy_temp, cfg.entropy_group)
     return rec + cfg.commit_weight * commit + cfg.entropy_weight * ent, rec
@@ -1145,7 +1153,7 @@ _SFT = (*_PRETRAIN, "sft_steps", "plan_text", "sft_idm_weight")   # each planner
 _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
     "tokenizer": ("seed", "amp", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
-                  "commit_weight", "fg_weight"),
+                  "commit_weight", "fg_weight", "tok_dec_steps", "tok_dec_lr"),
     "semantic": ("seed", "amp", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
     "planner_dagger": (*_LAST, "dagger_steps"),
@@ -1320,6 +1328,15 @@ def train_tokenizer(cfg, D, V, probe=None):
     _, curve = _loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer",
                      lambda s: tokenizer_loss(tok, frames[draw()].to(cfg.device), cfg)[0], cfg,
                      probe=probe and (lambda: probe(tok)))
+    if cfg.tok_dec_steps:   # not in the paper: the decoder alone, on codes that no longer move under it
+        def decoder_step(s):
+            x = frames[draw()].to(cfg.device)
+            with torch.no_grad():
+                q = ids_to_bits(tok.encode(x), cfg.tok_bits)
+            return reconstruction_loss(tok.decoder(q), x, cfg)
+        _, dec_curve = _loop(tok.decoder, cfg.tok_dec_steps, cfg.tok_dec_lr, "tokenizer decoder", decoder_step, cfg,
+                             probe=probe and (lambda: probe(tok)))
+        curve += [(cfg.tok_steps + s, m) for s, m in dec_curve[1:]]   # its first probe is the joint steps' last
     return tok, {**tokenizer_metrics(tok, V, cfg), **({"heldout_curve": curve} if probe else {})}
 
 

@@ -475,6 +475,23 @@ def test_decoder_hidden_layer_reads_each_tokens_bits_alone_and_0_is_the_old_deco
     assert changed[0, 0] and changed.sum() == 1                                  # the MLP sees one token's bits only
 
 
+def test_decoder_steps_train_the_decoder_alone_after_the_joint_steps(parts):
+    _, D, _, _ = parts
+    cfg = tiny_cfg(tok_steps=6)
+    runs = {}
+    for dec_steps in (0, 4):
+        evlp.set_seed(0)
+        runs[dec_steps] = evlp.train_tokenizer(evlp.replace(cfg, tok_dec_steps=dec_steps), D, D,
+                                               probe=lambda tok: evlp.tokenizer_metrics(tok, D, cfg)["psnr"])
+    (joint, m0), (more, m4) = runs[0], runs[4]
+    enc = lambda t: [p for n, p in t.state_dict().items() if not n.startswith("decoder")]
+    assert all(torch.equal(a, b) for a, b in zip(enc(joint), enc(more)))          # the codes stay the joint steps'
+    assert not torch.equal(joint.decoder[0].weight, more.decoder[0].weight)
+    assert m4["heldout_curve"][:len(m0["heldout_curve"])] == m0["heldout_curve"]
+    assert m4["heldout_curve"][-1] == (10, m4["psnr"]) and [s for s, _ in m4["heldout_curve"]][-5:] == [6, 7, 8, 9, 10]
+    assert all(p.requires_grad for p in more.parameters())                        # nothing left frozen for the planner
+
+
 @pytest.mark.parametrize("bits,head", [(24, 8), (18, 9), (32, 8)])
 def test_wider_codebooks_roundtrip_and_are_measured_without_a_2_to_the_bits_table(parts, bits, head):
     _, D, _, _ = parts
