@@ -607,7 +607,8 @@ def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity l
     for name, v in r["variants"].items():
         fl, pb = v["reward_floor"], v.get("partition_bound")
         curve = " ".join(f"{m['psnr']:.1f}" for _, m in v.get("curve", []))
-        out.append(row(name, v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
+        dec = v.get("config", {}).get("tok_dec_steps", 0)
+        out.append(row(name, f"{v['tok_steps']} + {dec}" if dec else v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
                        f"{pb['codes_used']} / {pb['distinct_patches']}" if pb else "-", f(pb and pb["psnr"], 2),
                        f(fl["reward"], 2), f"{fl['gen_regions']:.2f} ({fl['label_regions']:.2f})", curve or "-", f(v.get("seconds"), 0)))
     return out
@@ -702,14 +703,25 @@ def tokenizer_bits(r):
 
 
 def tokenizer_decoder(r):
-    return tokenizer_budget(r, "Is it the decoder's capacity? A decoder screen:", "tokenizer_decoder.json",
-                            "The same measurements, machine and run as the codebook screen: 400-step runs of the default "
-                            "tokenizer (the screen's own reference, reproduced to the digit) and of decoders that first read "
-                            "each token's bits through a 1 x 1 MLP (`tok_dec_hidden`, not in the paper: bits -> hidden -> GELU "
-                            "-> 64 channels, then the default's ResBlocks), at 16 and at 24 bits. Reading: the wider first layer "
-                            "moves PSNR by +0.39 dB at width 256 and -0.04 at 512 (25.21 / 24.78 against 24.82 at 400 steps; at 24 "
-                            "bits 25.16 against 24.77): small and not growing with the width, so the decoder's first layer "
-                            "is not what holds it back either.")
+    return tokenizer_budget(r, "Is it the decoder? A decoder screen:", "tokenizer_decoder.json",
+                            "The same measurements, machine and run as the codebook screen (not in the paper): 400-step runs "
+                            "of the default tokenizer (the screen's own reference, reproduced to the digit) and of decoders "
+                            "that first read each token's bits through a 1 x 1 MLP (`tok_dec_hidden`: bits -> hidden -> GELU "
+                            "-> 64 channels, then the default's ResBlocks), at 16 and at 24 bits; then the decoder trained "
+                            "alone after the joint steps on the codes the encoder has settled on (`tok_dec_steps`, peak LR "
+                            "`tok_dec_lr` 3e-3; the curve goes on past the joint steps): 1,500 such steps after the default's "
+                            "2,000 at 16 and 24 bits, and the default's 2,000 steps split into 1,400 joint + 600 decoder "
+                            "steps. Trained by this script a tokenizer starts from another initialization than the "
+                            "pipeline's (its 2,000 joint steps: 27.9 dB at 16 bits, the curves' 2000 column; the run's own: "
+                            "27.46). Reading: the wider first layer moves PSNR by +0.39 dB at width 256 and -0.04 at 512 "
+                            "(25.21 / 24.78 against 24.82 at 400 steps; at 24 bits 25.16 against 24.77): not its capacity. "
+                            "Training the decoder alone is what moves it: +1.5 dB after 2,000 joint steps (27.9 -> 29.43, "
+                            "SSIM 0.963, 29.12 the bound; at 24 bits 27.7 -> 29.33), and in the default's own budget 1,400 + "
+                            "600 steps reach 29.01 dB (SSIM 0.960) in 401 s, where 2,000 joint steps take ~440 s. In the joint "
+                            "steps the codes move under the decoder, so it underfits: with them fixed it learns the patches "
+                            "(past the one-code bound: it also reads the neighbours' codes). Still under 30 dB, and bowls and "
+                            "letters lowest (25.5-27.7).")
+
 
 def semantic_steps(r):
     out = [f"### Does a stuck SigLIP stand-in learn later? `{r['command']}` (`results/semantic_steps.json`)",
@@ -1814,14 +1826,19 @@ def soak(r):
             f"same result each run: {r['same_result_each_run']}."]
 
 
+def tok_steps(v):
+    """A tokenizer variant's training steps: the joint ones and those of the decoder alone (tok_dec_steps)."""
+    return v["tok_steps"] + v.get("config", {}).get("tok_dec_steps", 0)
+
+
 def best_tokenizers():
     """The highest held-out PSNR of any tokenizer variant trained alone: at the default's 2,000 steps, and at any budget."""
     rows = [(file, name, v) for file in ("tokenizer_budget.json", "tokenizer_screen.json", "tokenizer_stability.json",
                                          "tokenizer_capacity.json", "tokenizer_weighting.json", "tokenizer_kernel.json",
                                          "tokenizer_bits.json", "tokenizer_decoder.json")
-            for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and v["tok_steps"] >= 2000]
+            for name, v in (load(file) or {"variants": {}})["variants"].items() if name != "run" and tok_steps(v) >= 2000]
     best = lambda rs: max(rs, key=lambda r: r[2]["psnr"])
-    at_default = [r for r in rows if r[2]["tok_steps"] == 2000]
+    at_default = [r for r in rows if tok_steps(r[2]) == 2000]
     return {**({"2,000 steps": best(at_default)} if at_default else {}), **({"any budget": best(rows)} if rows else {})}
 
 
