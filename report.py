@@ -230,6 +230,14 @@ PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
                  "rest trained by the command above. The stage seconds are not comparable with the section above: the "
                  "policy stage, which the flag does not touch, took 208 s against 156 s (the VM ran slower that hour). ")
+PIPELINE_TOKDEC = ("Today's default with its 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone "
+                   "(`--tok_dec_steps`, not in the paper; RESULTS \"Is it the decoder?\"), seed 0, from scratch in session "
+                   "52 on the CPU kind of the main job's default_amd51 run (SR 0.125, tokenizer 27.46 dB / 0.948, RSFT plan "
+                   "exact 0.309, closed-loop subgoal PSNR 22.52; 1,993 s, tokenizer stage 441 s). One seed: the tokenizer "
+                   "gains 0.98 dB and passes SSIM 0.95 overall (not in the matching and shape families) in 369 s, the "
+                   "planner's held-out words and subgoals and the closed loop move up with it (SR 0.140); the policy trains "
+                   "on true frames and has the default's held-out pick / place (0.998 / 0.984). "
+                   "Other stages' seconds moved too (semantic 233 against 261 s, untouched by the flag): the VM's speed. ")
 PIPELINE_LR1E3 = ("Session 25's default with the planner's peak LR halved (`--lr 1e-3`, the default since session 27, so at "
                   "later commits this is `python evlp.py`'s config at seed 0; at batch 24 it wrote better words and got a "
                   "higher SR at each of seeds 0, 1 and 2), seed 0, AMD EPYC (session 25), its collect, tokenizer and semantic "
@@ -2067,6 +2075,8 @@ def report():
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
                section(tokenizer_weighting, "tokenizer_weighting.json"), section(tokenizer_kernel, "tokenizer_kernel.json"),
                section(tokenizer_bits, "tokenizer_bits.json"), section(tokenizer_decoder, "tokenizer_decoder.json"),
+               section(lambda r: pipeline(r, "pipeline_tokdec_amd52.json", "The decoder trained alone in the whole pipeline",
+                                          PIPELINE_TOKDEC), "pipeline_tokdec_amd52.json"),
                section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))
