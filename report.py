@@ -36,6 +36,11 @@ def header(*cells):
     return row(*cells) + "\n" + row(*["---"] * len(cells))
 
 
+def commands_of(r):
+    """Every command that wrote to a resumable results file, quoted for the heading."""
+    return " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+
+
 def held(v, text):
     """Held-out cells of a table row measured before 2026-12-15 on the first held-out rows (stacking only)."""
     return text if v.get("heldout_tasks") else f"{text} *"
@@ -600,9 +605,19 @@ def ar_exposure(r):
     return out
 
 
+def dec_steps(v):
+    """A tokenizer variant's steps of the decoder alone (tok_dec_steps; 0 in rows stored before the field)."""
+    return v.get("config", {}).get("tok_dec_steps", 0)
+
+
+def tok_steps(v):
+    """A tokenizer variant's training steps: the joint ones and those of the decoder alone."""
+    return v["tok_steps"] + dec_steps(v)
+
+
 def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity limit?", file="tokenizer_budget.json",
                      intro=None):
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     out = [f"### {title} {commands} (`results/{file}`)", intro or
            f"The LFQ tokenizer trained alone on runs/{r['run']}'s demos per variant, measured on all {r['heldout_frames']} "
            "held-out next frames (PSNR / SSIM) along its one cosine schedule (`curve`: PSNR at each probe); then Algorithm 1 "
@@ -615,8 +630,7 @@ def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity l
     for name, v in r["variants"].items():
         fl, pb = v["reward_floor"], v.get("partition_bound")
         curve = " ".join(f"{m['psnr']:.1f}" for _, m in v.get("curve", []))
-        dec = v.get("config", {}).get("tok_dec_steps", 0)
-        out.append(row(name, f"{v['tok_steps']} + {dec}" if dec else v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
+        out.append(row(name, f"{v['tok_steps']} + {dec_steps(v)}" if dec_steps(v) else v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
                        f"{pb['codes_used']} / {pb['distinct_patches']}" if pb else "-", f(pb and pb["psnr"], 2),
                        f(fl["reward"], 2), f"{fl['gen_regions']:.2f} ({fl['label_regions']:.2f})", curve or "-", f(v.get("seconds"), 0)))
     return out
@@ -817,7 +831,7 @@ def rl_objective(r):
     ways, pairs = r["ways"], r["pairs"].values()
     cell = lambda v, s, w: (f"{v['start'][s][w]['mean']:.3f} / {v['sft'][s][w]['mean']:.3f} / {v['rsft'][s][w]['mean']:.3f} "
                             f"({v['rsft'][s][w]['diff']:+.3f} +- {v['rsft'][s][w]['diff_se']:.3f})")
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     out = [f"### Does RSFT raise the reward it trains on? {commands} (`results/rl_objective.json`)",
            f"{RL_OBJECTIVE} Measured on {r['machine']}.", "", header("RSFT run", "control", "split", *ways)]
     for run, v in r["pairs"].items():
@@ -1259,7 +1273,7 @@ RETRY_RULES = ("greedy", "retry", "pick", "both")   # experiments/retry.py's rul
 
 def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a retry rule", reading=RETRY_READING):
     """Stuck episodes and the retry rules (experiments/retry.py): greedy vs each rule per run and actor."""
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     out = [f"### {title}: {commands} (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Each finished run's system on the pipeline's test episodes "
            "(50 per task), as the pipeline evaluates it (greedy: the argmax plan from the frame alone, so a step that moved "
@@ -1321,7 +1335,7 @@ def step_errors(r, name="step_errors.json", title="What each step of a failed ep
     def cells(s):
         return [*(f(s["words"][c]) for c in cls["words"]), f(s["words_gain"]), *(f(s["pick"][c]) for c in cls["pick"]),
                 *(f(s["outcome"][c]) for c in cls["outcome"])]
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     out = [f"### {title}: {commands} (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. Every step of the pipeline's own closed-loop evaluation (greedy "
            "planner, the run's multimodal policy, 50 episodes per task), set beside what its words would have done. "
@@ -1592,7 +1606,7 @@ def amp_seeds():
 
 def verify_subgoals(r, name="verify_subgoals.json"):
     """Best of K one-pass subgoal images by a scorer that does not see the true next frame (experiments/verify_subgoals.py)."""
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     runs = r["runs"]
     stages = ("planner_pretrain", "planner_sft", "planner_rsft")
     out = [f"### Can the planner pick the best of its K subgoal images? {commands} (`results/{name}`)",
@@ -1727,7 +1741,7 @@ VERIFY_WORDS_READING = (
 
 def verify_words(r, name="verify_words.json"):
     """Best of K action words by imagining each one's subgoal (experiments/verify_words.py)."""
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     runs = r["runs"]
     out = [f"### Can the planner pick the right words from K by imagining each one's subgoal? {commands} (`results/{name}`)",
            f"Measured on {machine(r)}. Not in the paper. {VERIFY_WORDS_INTRO}", "",
@@ -1788,7 +1802,7 @@ POLICY_WORDS_READING = (
 
 def policy_words(r):
     """Does the policy read its words, and can it tell the planner's words name nothing? (experiments/policy_words.py)"""
-    commands = " and ".join(f"`{c}`" for c in r.get("commands", [r["command"]]))
+    commands = commands_of(r)
     out = [f"### Does the policy read its words? {commands} (`results/policy_words.json`, `results/pipeline_"
            "{default,absent,absent2,absent3,p3600}_amd51.json`)",
            f"Measured on {machine(r)}. {POLICY_WORDS_INTRO}", "",
@@ -1834,9 +1848,6 @@ def soak(r):
             f"same result each run: {r['same_result_each_run']}."]
 
 
-def tok_steps(v):
-    """A tokenizer variant's training steps: the joint ones and those of the decoder alone (tok_dec_steps)."""
-    return v["tok_steps"] + v.get("config", {}).get("tok_dec_steps", 0)
 
 
 def best_tokenizers():
