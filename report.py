@@ -241,8 +241,25 @@ PIPELINE_TOKDEC = ("Today's default with its 2,000 tokenizer steps split into 1,
                    "exact 0.309, closed-loop subgoal PSNR 22.52; 1,993 s, tokenizer stage 441 s). One seed: the tokenizer "
                    "gains 0.98 dB and passes SSIM 0.95 overall (not in the matching and shape families) in 369 s, the "
                    "planner's held-out words and subgoals and the closed loop move up with it (SR 0.140); the policy trains "
-                   "on true frames and has the default's held-out pick / place (0.998 / 0.984). "
+                   "on true frames and has the default's held-out pick / place (0.998 / 0.984). At seeds 1 and 2 (session "
+                   "53, the next section) the words and subgoals gain again and SR does not. "
                    "Other stages' seconds moved too (semantic 233 against 261 s, untouched by the flag): the VM's speed. ")
+TOKDEC_SEEDS = ("Today's default (the lr1e3 runs of the LR table, whose seed 0 is the main job's default_amd51 bit for bit) "
+                "against the same 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone, seed for seed "
+                "on the AMD EPYC @ 2445 MHz: tokdec_amd52 (session 52, the section above) and `python evlp.py --name "
+                "tokdec_sS_amd53 --seed S --tok_steps 1400 --tok_dec_steps 600` for S = 1, 2 (session 53), each from "
+                "scratch with nothing else running; the demos and the semantic encoder are their partner's bit for bit "
+                "(the same held-out retrieval), so only the tokenizer and what is trained on it differ. "
+                "The tokenizer gains at every seed (+0.98 / +0.13 / +0.39 dB; SSIM 0.955 / 0.957 / 0.954 against 0.948 / "
+                "0.956 / 0.952; every family up or equal, matching and shape still 24.9-25.5 dB), and so do the planner's "
+                "held-out words after RSFT (plan exact +0.023 / +0.020 / +0.031) and its held-out subgoals (+0.22 / +0.01 / "
+                "+0.24 dB); in closed loop its exact words (0.215 / 0.220 / 0.234 against 0.176 / 0.201 / 0.232) and "
+                "subgoals (23.01 / 23.06 / 22.93 dB against 22.52 / 22.94 / 22.91) too, but not SR: the seed-0 gain was "
+                "that seed's spread. The tokenizer stage took 369 / 406 / 408 s, 33-72 s less than the 2,000 joint steps' 441 s "
+                "in default_amd51 (the seed 1-2 partners copied their tokenizers: no stage time of their own). Not a default change: SR does not "
+                "move, and every table and study at today's default (table 1, the ablations, Fig. 6, App. B.1, the "
+                "notebooks' run) would leave its config for that time and a better tokenizer that the "
+                "closed loop does not use. ")
 PIPELINE_LR1E3 = ("Session 25's default with the planner's peak LR halved (`--lr 1e-3`, the default since session 27, so at "
                   "later commits this is `python evlp.py`'s config at seed 0; at batch 24 it wrote better words and got a "
                   "higher SR at each of seeds 0, 1 and 2), seed 0, AMD EPYC (session 25), its collect, tokenizer and semantic "
@@ -908,6 +925,7 @@ LR1E3_RUNS = ("lr1e3_amd25", "lr1e3_s1_amd26", "lr1e3_s2_amd26")   # today's def
 DEFAULT_RUNS = LR1E3_RUNS + ("ablations_lr1e3_s3_A_full", "ablations_lr1e3_s4_A_full")   # today's default, seeds 0-4
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
 ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
+TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec_s2_amd53")))
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
             "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
             "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
@@ -2088,6 +2106,7 @@ def report():
                section(tokenizer_bits, "tokenizer_bits.json"), section(tokenizer_decoder, "tokenizer_decoder.json"),
                section(lambda r: pipeline(r, "pipeline_tokdec_amd52.json", "The decoder trained alone in the whole pipeline",
                                           PIPELINE_TOKDEC), "pipeline_tokdec_amd52.json"),
+               paired_seeds("The decoder trained alone", TOKDEC_PAIRS, "tok_dec_steps", TOKDEC_SEEDS, before=0),
                section(semantic_schedule, "semantic_schedule.json"), section(semantic_steps, "semantic_steps.json"), section(semantic_swap, "semantic_swap.json"),
                section(soak, "soak.json")]
     return tuple("\n\n".join("\n".join(p) for p in parts if p) for parts in (paper, studies))
