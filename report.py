@@ -1887,6 +1887,7 @@ def targets():
     ok = lambda c: "yes" if c else "**no**"
     st, ev, sec = p["stages"], p["eval"], p["seconds"]
     tok, pre = st["tokenizer"], st["planner_pretrain"]
+    tokdec = [(load(f"pipeline_{n}.json") or {}).get("stages", {}).get("tokenizer") for _, n in TOKDEC_PAIRS]
     tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "table1_lr1e3", "ablations", "budget", "vision", "dagger")}
     t1 = tables["table1_lr1e3"]   # table 1 at the default config
     t1_runs = table1_runs_lr1e3() or {}
@@ -1964,6 +1965,10 @@ def targets():
             "table1_lr1e3{,_s34}.json, ablations_lr1e3_s34.json")] if t1_seeds else []),
         ("LFQ tokenizer held-out PSNR / SSIM", ">= 30 dB / 0.95", f"{tok['psnr']:.2f} / {tok['ssim']:.3f}",
          ok(tok["psnr"] >= 30 and tok["ssim"] >= 0.95), "pipeline_default.json"),
+        *([("... in the pipeline, 1,400 joint + 600 decoder-alone steps (`--tok_steps 1400 --tok_dec_steps 600`, not "
+            "the default), seeds 0-2", "(same)", ", ".join(f"{t['psnr']:.2f} / {t['ssim']:.3f}" for t in tokdec),
+            ok(all(t["psnr"] >= 30 and t["ssim"] >= 0.95 for t in tokdec)), "pipeline_tokdec_{amd52,s1_amd53,s2_amd53}.json")]
+          if all(tokdec) else []),
         *([(f"... best trained alone at {label} (`{name}`, not the default)", "(same)", f"{v['psnr']:.2f} / {v['ssim']:.3f}",
             ok(v["psnr"] >= 30 and v["ssim"] >= 0.95), file) for label, (file, name, v) in best_tokenizers().items()]),
         ("SigLIP stand-in: caption top-1 of 64", ">= 0.90", f(st["semantic"]["retrieval_top1"]),
