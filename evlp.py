@@ -67,6 +67,7 @@ class Config:
     tok_dec_hidden: int = 0         # not in the paper: > 0 = the decoder reads each token's bits through a 1 x 1 MLP of this
                                     # width first (a code's patch is a lookup more than a smooth function of its bits)
     tok_steps: int = 2000           # training steps
+    tok_batch: int = 64             # frames per step (the decoder's 3 x 3 convolutions are a quarter of the pipeline's FLOPs)
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
     entropy_temp: float = 0.01      # LFQ entropy temperature
@@ -141,7 +142,7 @@ class Config:
     CHOICES = {"reward": ("dynamic", "dynamic_decoded", "compress", "incompress"),
                "policy": ("language", "image", "multimodal", "instruction"), "policy_goal": ("true", "generated", "mixed")}
 
-    AT_LEAST_ONE = ("threads", "episodes", "image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel",
+    AT_LEAST_ONE = ("threads", "episodes", "image_size", "tok_down", "tok_bits", "tok_width", "tok_enc_kernel", "tok_batch",
                     "entropy_group", "sem_dim", "group", "head_bits", "d_model", "n_layer", "n_head", "batch", "samples",
                     "policy_width", "eval_episodes")
 
@@ -1152,7 +1153,7 @@ _PRETRAIN = ("seed", "amp", "episodes", "batch", "lr", "weight_decay", "pretrain
 _SFT = (*_PRETRAIN, "sft_steps", "plan_text", "sft_idm_weight")   # each planner stage continues from the one before it
 _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
-    "tokenizer": ("seed", "amp", "episodes", "tok_steps", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
+    "tokenizer": ("seed", "amp", "episodes", "tok_steps", "tok_batch", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
                   "commit_weight", "fg_weight", "tok_dec_steps", "tok_dec_lr"),
     "semantic": ("seed", "amp", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
@@ -1324,7 +1325,7 @@ def train_tokenizer(cfg, D, V, probe=None):
     """The LFQ tokenizer on every collected frame (Sec. 2.1); `probe(tok)` is logged 9 times as "heldout_curve"."""
     tok = Tokenizer(cfg).to(cfg.device)
     frames = torch.cat([D["x_t"], D["x_next"]])
-    draw = _sampler(len(frames), 64, cfg.seed)
+    draw = _sampler(len(frames), cfg.tok_batch, cfg.seed)
     _, curve = _loop(tok, cfg.tok_steps, cfg.tok_lr, "tokenizer",
                      lambda s: tokenizer_loss(tok, frames[draw()].to(cfg.device), cfg)[0], cfg,
                      probe=probe and (lambda: probe(tok)))

@@ -244,6 +244,21 @@ PIPELINE_TOKDEC = ("Today's default with its 2,000 tokenizer steps split into 1,
                    "on true frames and has the default's held-out pick / place (0.998 / 0.984). At seeds 1 and 2 (session "
                    "53, the next section) the words and subgoals gain again and SR does not. "
                    "Other stages' seconds moved too (semantic 233 against 261 s, untouched by the flag): the VM's speed. ")
+TOK_BATCH_READING = ("16 frames a step reach 28.06 dB (SSIM 0.953) in 180 s, 32 frames 27.48 (0.946) in 254 s, 64 "
+                     "frames 27.92 (0.951) in 435 s, 32 frames last in every family. The batch does not limit the "
+                     "tokenizer at 2,000 steps: the three lie within the spread a seed gives (the default's pipeline "
+                     "tokenizer: 27.46-28.53 dB over seeds 0-2), not in the batch's order, and a quarter of it trains "
+                     "2.4x faster.")
+PIPELINE_TOKB16 = ("Today's default with `--tok_batch 16` (not in the paper: the batch screen above), seed 0, from scratch "
+                   "in session 53 on the CPU kind of the main job's default_amd51 run (SR 0.125, tokenizer 27.46 dB / "
+                   "0.948 in 441 s, 1,993 s in all), nothing else running. The tokenizer gets 27.69 dB / 0.949 (2,581 "
+                   "codes against 2,585) in 139 s instead of 441; the semantic encoder is the default's bit for bit "
+                   "(the same retrieval); the planner's held-out words (RSFT plan exact 0.305 against 0.309), its "
+                   "subgoals (22.24 against 22.26 dB) and the policy (pick / place 0.998 / 0.984, the same) are the "
+                   "default's within a seed's spread, and so is SR: 0.121 against 0.125 (the default over seeds 0-2: "
+                   "0.125-0.161). The pipeline took 1,688 s against 1,993, -302 s of it in the tokenizer stage. One "
+                   "seed, so not the default yet: with seeds 1 and 2 it would be the largest time saving found (15% "
+                   "of the pipeline). ")
 TOKDEC_SEEDS = ("Today's default (the lr1e3 runs of the LR table, whose seed 0 is the main job's default_amd51 bit for bit) "
                 "against the same 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone, seed for seed "
                 "on the AMD EPYC @ 2445 MHz: tokdec_amd52 (session 52, the section above) and `python evlp.py --name "
@@ -760,6 +775,16 @@ def tokenizer_decoder(r):
                             "steps the codes move under the decoder, so it underfits: with them fixed it learns the patches "
                             "(past the one-code bound: it also reads the neighbours' codes). Still under 30 dB, and bowls and "
                             "letters lowest (25.5-27.7).")
+
+
+def tokenizer_batch(r):
+    return tokenizer_budget(r, "Does the tokenizer need 64 frames a step? A batch screen:", "tokenizer_batch.json",
+                            "The same measurements, machine and run as the decoder screen (session 53, not in the paper): the "
+                            "default tokenizer's 2,000 steps at 16, 32 and 64 frames per step (`tok_batch`; 64 is the default "
+                            "and reproduces the decoder screen's 2,000-step probe, 27.92 dB), from the script's one "
+                            "initialization, the same draws but fewer frames each. The decoder's 3 x 3 convolutions are a "
+                            "quarter of the default pipeline's FLOPs (results/profile_flops.json: 33.7 of 138.3 TFLOP), and "
+                            "they scale with the batch. Reading: " + TOK_BATCH_READING)
 
 
 def semantic_steps(r):
@@ -2109,6 +2134,9 @@ def report():
                section(tokenizer_stability, "tokenizer_stability.json"), section(tokenizer_capacity, "tokenizer_capacity.json"),
                section(tokenizer_weighting, "tokenizer_weighting.json"), section(tokenizer_kernel, "tokenizer_kernel.json"),
                section(tokenizer_bits, "tokenizer_bits.json"), section(tokenizer_decoder, "tokenizer_decoder.json"),
+               section(tokenizer_batch, "tokenizer_batch.json"),
+               section(lambda r: pipeline(r, "pipeline_tokb16_amd53.json", "A quarter of the tokenizer's batch in the whole "
+                                          "pipeline", PIPELINE_TOKB16), "pipeline_tokb16_amd53.json"),
                section(lambda r: pipeline(r, "pipeline_tokdec_amd52.json", "The decoder trained alone in the whole pipeline",
                                           PIPELINE_TOKDEC), "pipeline_tokdec_amd52.json"),
                paired_seeds("The decoder trained alone", TOKDEC_PAIRS, "tok_dec_steps", TOKDEC_SEEDS, before=0),

@@ -492,6 +492,19 @@ def test_decoder_steps_train_the_decoder_alone_after_the_joint_steps(parts):
     assert all(p.requires_grad for p in more.parameters())                        # nothing left frozen for the planner
 
 
+
+def test_tokenizer_trains_on_tok_batch_frames_per_step_and_a_resumed_run_with_another_refuses_its_stage(parts, monkeypatch):
+    _, D, _, _ = parts
+    seen = []
+    real = evlp.reconstruction_loss
+    monkeypatch.setattr(evlp, "reconstruction_loss", lambda recon, x, cfg: seen.append(len(x)) or real(recon, x, cfg))
+    evlp.train_tokenizer(tiny_cfg(tok_steps=3, tok_batch=5), D, D)
+    assert seen == [5, 5, 5]
+    assert "tok_batch" in evlp.train_fields("tokenizer") and evlp.Config().tok_batch == 64   # TRAIN_FIELDS: load_ckpt refuses
+    with pytest.raises(ValueError, match="tok_batch must be >= 1"):
+        evlp.Config(tok_batch=0)
+
+
 @pytest.mark.parametrize("bits,head", [(24, 8), (18, 9), (32, 8)])
 def test_wider_codebooks_roundtrip_and_are_measured_without_a_2_to_the_bits_table(parts, bits, head):
     _, D, _, _ = parts
