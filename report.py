@@ -248,7 +248,8 @@ TOK_BATCH_READING = ("16 frames a step reach 28.06 dB (SSIM 0.953) in 180 s, 32 
                      "frames 27.92 (0.951) in 435 s, 32 frames last in every family. The batch does not limit the "
                      "tokenizer at 2,000 steps: the three lie within the spread a seed gives (the default's pipeline "
                      "tokenizer: 27.46-28.53 dB over seeds 0-2), not in the batch's order, and a quarter of it trains "
-                     "2.4x faster.")
+                     "2.4x faster. One initialization, though: in the pipeline the quarter batch gains 0.23 dB at seed 0 "
+                     "and loses 0.91 at seed 1 (the sections below).")
 PIPELINE_TOKB16 = ("Today's default with `--tok_batch 16` (not in the paper: the batch screen above), seed 0, from scratch "
                    "in session 53 on the CPU kind of the main job's default_amd51 run (SR 0.125, tokenizer 27.46 dB / "
                    "0.948 in 441 s, 1,993 s in all), nothing else running. The tokenizer gets 27.69 dB / 0.949 (2,581 "
@@ -256,9 +257,18 @@ PIPELINE_TOKB16 = ("Today's default with `--tok_batch 16` (not in the paper: the
                    "(the same retrieval); the planner's held-out words (RSFT plan exact 0.305 against 0.309), its "
                    "subgoals (22.24 against 22.26 dB) and the policy (pick / place 0.998 / 0.984, the same) are the "
                    "default's within a seed's spread, and so is SR: 0.121 against 0.125 (the default over seeds 0-2: "
-                   "0.125-0.161). The pipeline took 1,688 s against 1,993, -302 s of it in the tokenizer stage. One "
-                   "seed, so not the default yet: with seeds 1 and 2 it would be the largest time saving found (15% "
-                   "of the pipeline). ")
+                   "0.125-0.161). The pipeline took 1,688 s against 1,993, -302 s of it in the tokenizer stage. At seed "
+                   "1 (the next section) the tokenizer loses 0.91 dB and SR 0.038: not the default. ")
+TOKB16_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok_batch 16`, seed for seed on the AMD EPYC @ "
+                "2445 MHz: tokb16_amd53 (the section above) and `python evlp.py --name tokb16_s1_amd53 --seed 1 "
+                "--tok_batch 16` (session 53, from scratch, nothing else running; the demos and semantic encoder are its "
+                "partner's bit for bit). Seed 2 not run. At seed 1 the smaller batch costs what seed 0 did not: the "
+                "tokenizer 27.62 dB / 0.948 against 28.53 / 0.956, RSFT plan exact 0.301 against 0.324, held-out subgoals "
+                "22.38 against 22.69 dB, closed-loop subgoals 22.60 against 22.94, and SR 0.111 against 0.149 (the policy's "
+                "held-out pick / place, trained on true frames, the same). Its tokenizer stage took 119 s (seed 0: 139; "
+                "64 frames: 441 s in default_amd51), the pipeline 1,692 s. The batch screen's single initialization hid "
+                "this spread: at two seeds the quarter batch is a -0.02 SR trade for ~300 s, not a free one, and the "
+                "default stays at 64. ")
 TOKDEC_SEEDS = ("Today's default (the lr1e3 runs of the LR table, whose seed 0 is the main job's default_amd51 bit for bit) "
                 "against the same 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone, seed for seed "
                 "on the AMD EPYC @ 2445 MHz: tokdec_amd52 (session 52, the section above) and `python evlp.py --name "
@@ -951,6 +961,7 @@ DEFAULT_RUNS = LR1E3_RUNS + ("ablations_lr1e3_s3_A_full", "ablations_lr1e3_s4_A_
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
 ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
 TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec_s2_amd53")))
+TOKB16_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_amd53", "tokb16_s1_amd53", "tokb16_s2_amd53")))
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
             "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
             "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
@@ -2137,6 +2148,7 @@ def report():
                section(tokenizer_batch, "tokenizer_batch.json"),
                section(lambda r: pipeline(r, "pipeline_tokb16_amd53.json", "A quarter of the tokenizer's batch in the whole "
                                           "pipeline", PIPELINE_TOKB16), "pipeline_tokb16_amd53.json"),
+               paired_seeds("A quarter of the tokenizer's batch", TOKB16_PAIRS, "tok_batch", TOKB16_SEEDS, before=64),
                section(lambda r: pipeline(r, "pipeline_tokdec_amd52.json", "The decoder trained alone in the whole pipeline",
                                           PIPELINE_TOKDEC), "pipeline_tokdec_amd52.json"),
                paired_seeds("The decoder trained alone", TOKDEC_PAIRS, "tok_dec_steps", TOKDEC_SEEDS, before=0),
