@@ -67,7 +67,7 @@ class Config:
     tok_dec_hidden: int = 0         # not in the paper: > 0 = the decoder reads each token's bits through a 1 x 1 MLP of this
                                     # width first (a code's patch is a lookup more than a smooth function of its bits)
     tok_steps: int = 2000           # training steps
-    tok_batch: int = 64             # frames per step (the decoder's 3 x 3 convolutions are a quarter of the pipeline's FLOPs)
+    tok_batch: int = 64             # frames per step (the tokenizer stage is a quarter of the pipeline's FLOPs, in proportion)
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
     entropy_temp: float = 0.01      # LFQ entropy temperature

@@ -792,9 +792,9 @@ def tokenizer_batch(r):
                             "The same measurements, machine and run as the decoder screen (session 53, not in the paper): the "
                             "default tokenizer's 2,000 steps at 16, 32 and 64 frames per step (`tok_batch`; 64 is the default "
                             "and reproduces the decoder screen's 2,000-step probe, 27.92 dB), from the script's one "
-                            "initialization, the same draws but fewer frames each. The decoder's 3 x 3 convolutions are a "
-                            "quarter of the default pipeline's FLOPs (results/profile_flops.json: 33.7 of 138.3 TFLOP), and "
-                            "they scale with the batch. Reading: " + TOK_BATCH_READING)
+                            "initialization, the same draws but fewer frames each. The tokenizer stage is a quarter of the "
+                            "default pipeline's FLOPs (results/profile_flops.json: 33.7 of 138.3 TFLOP), in proportion to "
+                            "the batch. Reading: " + TOK_BATCH_READING)
 
 
 def semantic_steps(r):

@@ -492,8 +492,7 @@ def test_decoder_steps_train_the_decoder_alone_after_the_joint_steps(parts):
     assert all(p.requires_grad for p in more.parameters())                        # nothing left frozen for the planner
 
 
-
-def test_tokenizer_trains_on_tok_batch_frames_per_step_and_a_resumed_run_with_another_refuses_its_stage(parts, monkeypatch):
+def test_tokenizer_trains_on_tok_batch_frames_per_step_and_a_resumed_run_checks_it(parts, monkeypatch):
     _, D, _, _ = parts
     seen = []
     real = evlp.reconstruction_loss
