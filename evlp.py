@@ -1332,8 +1332,7 @@ def train_tokenizer(cfg, D, V, probe=None):
     if cfg.tok_dec_steps:   # not in the paper: the decoder alone, on codes that no longer move under it
         def decoder_step(s):
             x = frames[draw()].to(cfg.device)
-            with torch.no_grad():
-                q = ids_to_bits(tok.encode(x), cfg.tok_bits)
+            q = ids_to_bits(tok.encode(x), cfg.tok_bits)   # encode runs under no_grad: only the decoder learns
             return reconstruction_loss(tok.decoder(q), x, cfg)
         _, dec_curve = _loop(tok.decoder, cfg.tok_dec_steps, cfg.tok_dec_lr, "tokenizer decoder", decoder_step, cfg,
                              probe=probe and (lambda: probe(tok)))

@@ -80,14 +80,14 @@ def stage_flops(cfg, D, tok, sem, model=None, pol=None):
     best = min(seconds(lambda: a @ b_, n=10) for _ in range(5))   # the best of 5 rounds: what the CPU gives at most
     out = {"matmul_1024_gflops_per_s": 2 * 1024 ** 3 / best / 1e9, "stages": {}}
     b = evlp.batch_of(D, torch.arange(cfg.batch))
-    frames = torch.cat([D["x_t"], D["x_next"]])[:64]
+    frames = torch.cat([D["x_t"], D["x_next"]])[:cfg.tok_batch]
     caps = D["caption"][:64]
     t, s = evlp.Tokenizer(cfg), evlp.SemanticEncoder(cfg)
     model = (model or evlp.EVLP(cfg, tok, sem)).train()
     pol = (pol or evlp.Policy(cfg, "multimodal")).train()
     reward_fn = evlp.make_reward_fn(tok, cfg)
     steps = {   # (module, loss, steps in the default schedule, batch)
-        "tokenizer": (t, lambda: evlp.tokenizer_loss(t, frames, cfg)[0], cfg.tok_steps, 64),
+        "tokenizer": (t, lambda: evlp.tokenizer_loss(t, frames, cfg)[0], cfg.tok_steps, cfg.tok_batch),
         "semantic": (s, lambda: evlp.siglip_loss(s.embed_image(D["x_t"][:64]), s.embed_text(caps), s.t, s.b),
                      cfg.sem_steps, 64),
         "planner_pretrain": (model, lambda: evlp.idm_loss(model, b) + evlp.fdm_loss(model, b), cfg.pretrain_steps,
