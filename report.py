@@ -675,6 +675,17 @@ def tokenizer_budget(r, title="Is the tokenizer's 30 dB a budget or a capacity l
         out.append(row(name, f"{v['tok_steps']} + {dec_steps(v)}" if dec_steps(v) else v["tok_steps"], f(v["psnr"], 2), f(v["ssim"]), *[f(v["per_family"][x]["psnr"], 1) for x in FAMILIES],
                        f"{pb['codes_used']} / {pb['distinct_patches']}" if pb else "-", f(pb and pb["psnr"], 2),
                        f(fl["reward"], 2), f"{fl['gen_regions']:.2f} ({fl['label_regions']:.2f})", curve or "-", f(v.get("seconds"), 0)))
+    lb = r.get("lookup_bound")
+    if lb:   # the demos' own: what a code per patch allows with no learning
+        out.append(row("lookup table, no learning", "-", f(lb["psnr"], 2), f(lb["ssim"]), *[f(lb["per_family"][x], 1) for x in FAMILIES],
+                       f"{lb['table_patches']} / -", "-", "-", "-", "-", "-"))
+        out += ["", f"`lookup table, no learning` (session 54, `lookup_bound`): every distinct 4 x 4 patch of the training "
+                f"frames gets its own code ({lb['table_patches']:,} of the {lb['codebook']:,} a {lb['codebook'].bit_length() - 1}-bit token "
+                f"names), and each held-out patch is coded as itself where the table has it ({lb['heldout_patches_seen']:.2%} of "
+                f"them), else as its nearest table entry. PSNR is the per-frame mean as in every row (an identical frame counts "
+                f"100 dB, and {lb['frames_exact']:.0%} of the held-out frames come out identical); median {lb['psnr_median']:.1f} dB, "
+                f"{lb['psnr_pooled_mse']:.1f} dB from the pooled squared error. So the codebook and the patch size are not what "
+                "holds the learned tokenizers under 30 dB: it is what the encoder learns to tell apart and the decoder learns to draw."]
     return out
 
 

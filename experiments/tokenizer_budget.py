@@ -6,7 +6,8 @@ along its one cosine schedule: held-out reconstruction PSNR / SSIM per family (`
 held-out next frame). At the end, Algorithm 1 on 256 held-out transitions with the true next frame passed through
 the tokenizer as the "imagined" one: with a perfect tokenizer it would show the real step's change regions and
 score ~1 (`results/subgoal_regions.json` has it for the pipeline's tokenizers); and `partition_bound`: how many codes
-the held-out patches get and the PSNR that code assignment allows. The run's own tokenizer is the first row,
+the held-out patches get and the PSNR that code assignment allows. Once per file, `lookup_bound`: what a code per
+patch allows with no learning at all (a table of the distinct training patches). The run's own tokenizer is the first row,
 measured without training. Each variant is saved as it finishes (resumable) to
 results/tokenizer_budget.json.
 """
@@ -67,6 +68,40 @@ def partition_bound(tok, V, cfg):
             "per_family": {k: float(bound[fam == k].mean()) for k in envs.FAMILIES if (fam == k).any()}}
 
 
+def _patches(x, f):
+    """(B, 3, S, S) frames in [0, 1] -> (B * (S/f)^2, 3 f^2) uint8 rows, one per f x f patch."""
+    real = evlp.to_u8(x)
+    B, G = len(real), real.shape[1] // f
+    return real.reshape(B, G, f, G, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B * G * G, -1)
+
+
+@torch.no_grad()
+def lookup_bound(D, V, cfg):
+    """What a code per patch allows, with no learning: a table of the distinct training patches (x_t and x_next),
+    each its own code (valid while they number <= 2^tok_bits), and every held-out patch coded as itself where the
+    table has it, else as its nearest (L2) table entry. A property of the demos, not of a tokenizer: reported
+    beside the learned tokenizers to tell a codebook limit from a learning limit."""
+    f = cfg.tok_down
+    table = np.unique(_patches(torch.cat([D["x_t"], D["x_next"]]), f), axis=0)
+    held = _patches(V["x_next"], f)
+    as_row = lambda p: np.ascontiguousarray(p).view(np.dtype((np.void, p.shape[1]))).ravel()
+    seen = np.isin(as_row(held), as_row(table))
+    rec, missing = held.copy(), np.flatnonzero(~seen)
+    entries = torch.tensor(table, dtype=torch.float32)
+    for i in range(0, len(missing), 4096):
+        rows = missing[i:i + 4096]
+        rec[rows] = table[torch.cdist(torch.tensor(held[rows], dtype=torch.float32), entries).argmin(1).numpy()]
+    B, S = len(V["x_next"]), cfg.image_size
+    unpatch = lambda p: p.reshape(B, S // f, S // f, f, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B, S, S, 3)
+    real, recon = unpatch(held), unpatch(rec)
+    p, fam = evlp.psnr(real, recon), evlp._family_of(V["task"])
+    pooled = float(10 * np.log10(255.0 ** 2 / ((real.astype(np.float64) - recon) ** 2).mean()))
+    return {"table_patches": len(table), "codebook": 2 ** cfg.tok_bits, "heldout_patches_seen": float(seen.mean()),
+            "psnr": float(p.mean()), "psnr_median": float(np.median(p)), "psnr_pooled_mse": pooled,
+            "frames_exact": float((p == 100.0).mean()), "ssim": float(evlp.ssim(real, recon).mean()),
+            "per_family": {k: float(p[fam == k].mean()) for k in envs.FAMILIES if (fam == k).any()}}
+
+
 def measure(tok, V, cfg):
     m = evlp.tokenizer_metrics(tok, V, cfg)
     return {"psnr": m["psnr"], "ssim": m["ssim"], "perplexity": m["perplexity"], "codes_used": m["codes_used"],
@@ -102,6 +137,8 @@ def main():
         evlp.load_ckpt(os.path.join(run, "tokenizer.pt"), {"tokenizer": tok}, base, "tokenizer")
         stored = rows.get("run") or {"overrides": {}, "tok_steps": base.tok_steps, "reward_floor": reward_floor(tok, V)}
         rows["run"] = {**stored, **measure(tok, V, base), "partition_bound": partition_bound(tok, V, base)}
+    if "lookup_bound" not in res:   # the demos' own (files before session 54 gain it on their next invocation)
+        res["lookup_bound"] = lookup_bound(D, V, base)
     for text in filter(None, args.variants.split(";")):
         if text in rows:
             continue
@@ -116,6 +153,10 @@ def main():
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         json.dump(res, open(args.out, "w"), indent=1)
     json.dump(res, open(args.out, "w"), indent=1)
+    lb = res["lookup_bound"]
+    print(f"lookup table of the {lb['table_patches']} distinct training patches ({lb['codebook']} codes): "
+          f"PSNR {lb['psnr']:.2f} (median {lb['psnr_median']:.2f}, pooled MSE {lb['psnr_pooled_mse']:.2f}), "
+          f"SSIM {lb['ssim']:.4f}, frames exact {lb['frames_exact']:.2f}, held-out patches seen {lb['heldout_patches_seen']:.4f}")
     for name, r in rows.items():
         fl = r["reward_floor"]
         print(f"{name:28s} steps {r['tok_steps']:5d}  PSNR {r['psnr']:.2f}  SSIM {r['ssim']:.3f}  "
