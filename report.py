@@ -521,6 +521,12 @@ def word_errors(r, name="word_errors.json"):
     for run, v in r["runs"].items():
         for fam in ("all", *FAMILIES):
             out.append(row(run if fam == "all" else "", fam, *[f(v[p][fam], 2) for p in parts]))
+    named = {run: v for run, v in r["runs"].items() if v.get("named_colour", {}).get("rows")}
+    if named:   # files written since session 54
+        out += ["", "Where the instruction names the blocks' colour (move-color-to-zone, \"move all the {color} blocks to the "
+                "{zcolor} zone\"), the colour is there to copy, as the zone's is: " + "; ".join(
+                    f"{run}: the block's colour {v['named_colour']['all']:.2f}, the zone {v['named_target']['all']:.2f}, the whole "
+                    f"action {v['named_exact']['all']:.2f} of its {v['named_colour']['rows']} rows" for run, v in named.items()) + "."]
     return out
 
 
@@ -2138,7 +2144,8 @@ def report():
                section(lambda r: fig6(r, "fig6_b24.json", B24_AT), "fig6_b24.json"),
                section(lambda r: compressibility(r, "compressibility_b24.json", B24_AT), "compressibility_b24.json"),
                section(rl_objective, "rl_objective.json"), last_stage_lr(), section(budget, "budget.json"), section(vision, "vision.json"),
-               *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train", "_regsem")]),
+               *sections(word_errors, [f"word_errors{k}.json" for k in ("", "_wide", "_adapter", "_group1", "_caption", "_budget", "_train", "_regsem",
+                                                                "_amd54", "_amd54_train")]),
                section(letter_probe, "letter_probe.json"), section(letter_sft, "letter_sft.json"),
                section(pretrain_signal, "pretrain_signal.json"),
                section(lambda r: pretrain_signal(r, "pretrain_copy.json", "What keeps the FDM from reading x_t?", PRETRAIN_COPY),

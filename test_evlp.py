@@ -437,6 +437,24 @@ def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patc
     assert shared["codes_used"] == 7 and shared["psnr"] < 20
 
 
+def test_lookup_bound_reconstructs_seen_patches_exactly_and_unseen_ones_as_their_nearest_table_patch(monkeypatch):
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from tokenizer_budget import lookup_bound
+    cfg = evlp.Config()
+    to_t = lambda u8: torch.from_numpy(u8).permute(0, 3, 1, 2).float() / 255
+    train = np.zeros((1, 64, 64, 3), np.uint8)
+    train[0, :4, :4] = 200                                   # the table: the background patch and one bright patch
+    seen, unseen = train.copy(), train.copy()
+    unseen[0, 8:12, 8:12] = 190                              # not in the table: its nearest entry is the bright patch
+    D = {"x_t": to_t(train), "x_next": to_t(train)}
+    exact = lookup_bound(D, {"x_next": to_t(seen), "task": np.array(["stack-all"])}, cfg)
+    near = lookup_bound(D, {"x_next": to_t(unseen), "task": np.array(["stack-all"])}, cfg)
+    assert exact["table_patches"] == 2 and exact["psnr"] == 100.0 and exact["frames_exact"] == 1.0
+    assert near["heldout_patches_seen"] == 255 / 256 and near["frames_exact"] == 0.0
+    mse = 16 * 3 * 10 ** 2 / (64 * 64 * 3)                  # 16 pixels off by 10 in each channel
+    assert abs(near["psnr"] - 10 * np.log10(255 ** 2 / mse)) < 1e-9
+
+
 def test_word_errors_scene_parts_find_the_oracles_object_on_the_table_in_every_task(monkeypatch):
     """word_errors.py's reading-vs-binding parts: the oracle's own step always names an object of its state's caption,
     whose letter / size and colour are then on the table too; a tile that is not there is not found."""

@@ -95,7 +95,8 @@ def lookup_bound(D, V, cfg):
     unpatch = lambda p: p.reshape(B, S // f, S // f, f, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B, S, S, 3)
     real, recon = unpatch(held), unpatch(rec)
     p, fam = evlp.psnr(real, recon), evlp._family_of(V["task"])
-    pooled = float(10 * np.log10(255.0 ** 2 / ((real.astype(np.float64) - recon) ** 2).mean()))
+    pooled_mse = ((real.astype(np.float64) - recon) ** 2).mean()
+    pooled = float(10 * np.log10(255.0 ** 2 / pooled_mse)) if pooled_mse else 100.0   # identical: psnr's 100 dB
     return {"table_patches": len(table), "codebook": 2 ** cfg.tok_bits, "heldout_patches_seen": float(seen.mean()),
             "psnr": float(p.mean()), "psnr_median": float(np.median(p)), "psnr_pooled_mse": pooled,
             "frames_exact": float((p == 100.0).mean()), "ssim": float(evlp.ssim(real, recon).mean()),

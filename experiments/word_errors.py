@@ -8,7 +8,8 @@ right object, its colour, its letter / size, and the right target; and whether i
 each belong to some object on the table (both true while the object is not: it binds one object's colour to
 another's letter), against the share of letters (sizes) on the table's tiles (blocks), where a letter drawn at
 random would be. An object that is not on the table means the planner cannot read the scene (which colour goes
-with which letter); a real but wrong object means it reads the scene and picks the wrong step.
+with which letter); a real but wrong object means it reads the scene and picks the wrong step. `named_*`: the rows whose instruction
+names the blocks' colour (move-color-to-zone), whose colour is there to be copied, as the zone's is.
 """
 import argparse
 import json
@@ -73,7 +74,15 @@ def plan_parts(model, demos, n=1024):
         kind = [o for o in scene if (o["object"].split()[1] == "letter") == (t["object"].split()[1] == "letter")]
         options = envs.LETTERS if t["object"].split()[1] == "letter" else envs.SIZES
         rows["identity_on_table_chance"].append(len({o["identity"] for o in kind}) / len(options))
-    return {k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}
+    out = {k: {"all": float(np.mean(v)), **evlp.per_family(v, raw["task"])} for k, v in rows.items()}
+    # where the instruction itself names the blocks' colour (move-color-to-zone: "move all the {color} blocks to the
+    # {zcolor} zone"), the colour is there to copy: is it copied as the target's colour is?
+    named = [i for i, task in enumerate(raw["task"]) if "{color}" in envs.TASKS[str(task)].template]
+    for k in ("colour", "target", "exact"):
+        hits = [rows[k][i] for i in named]
+        out[f"named_{k}"] = {"all": float(np.mean(hits)) if hits else None, "rows": len(hits),
+                             **evlp.per_family(hits, [raw["task"][i] for i in named])}
+    return out
 
 
 def main():
