@@ -269,6 +269,30 @@ TOKB16_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok
                 "64 frames: 441 s in default_amd51), the pipeline 1,692 s. The batch screen's single initialization hid "
                 "this spread: at two seeds the quarter batch is a -0.02 SR trade for ~300 s, not a free one, and the "
                 "default stays at 64. ")
+PIPELINE_SFT5200 = ("Today's default with `--tok_batch 16 --sft_steps 5200` (not in the paper; session 54): the ~300 s the quarter "
+                    "tokenizer batch saves (the sections above) given to SFT, whose steps cost ~0.185 s each in default_amd51 "
+                    "(667 s for 3,600): 1,600 more. Seed 0, on the AMD EPYC @ 2445 MHz, from tokb16_amd53's demos, tokenizer, "
+                    "semantic encoder and pretrained planner (copied into the run directory: the stage seconds below start at "
+                    "SFT; two short test commands shared the cores for seconds of it). By those runs' own stage seconds the "
+                    "config costs about the default's from scratch: tokb16_amd53's 689 s up to pretraining, then this run's 1,129 "
+                    "(SFT 824 s at 0.158 s a step on a faster hour), 1,818 s in all against default_amd51's 1,993; at "
+                    "default_amd51's SFT pace ~1,960. Against the same seed's tokb16_amd53 (3,600 SFT steps, the same tokenizer, "
+                    "encoder, pretrained planner and policy) only the SFT budget differs: RSFT plan exact 0.336 against 0.305, "
+                    "held-out subgoals 22.70 against 22.24 dB, closed-loop exact words 0.236 against 0.207, SR 0.169 against 0.121 "
+                    "(the default: 0.125), stacking 0.505 against 0.355. ")
+SFT5200_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok_batch 16 --sft_steps 5200`, the default's cost "
+                 "spent otherwise (the section above), seed for seed on the AMD EPYC @ 2445 MHz (session 54): "
+                 "tokb16_sft5200_amd54 and tokb16_sft5200_s1_amd54 from tokb16_amd53's / tokb16_s1_amd53's stages up to "
+                 "pretraining (`python evlp.py --name tokb16_sft5200_s1_amd54 --seed 1 --tok_batch 16 --sft_steps 5200`), "
+                 "tokb16_sft5200_s2_amd54 from tokdec_s2_amd53's demos and semantic encoder (its partner's), its tokenizer and "
+                 "pretraining trained in the run. Two settings differ from the default here (the `tok_batch` column is 64 in "
+                 "the default's rows); the next section holds the tokenizer fixed. The policy (trained on true frames) is "
+                 "each seed's default policy bit for bit (the same held-out pick / place). tokb16_sft5200_s1_amd54's SFT seconds "
+                 "(1,206) are not a measurement: other commands shared the cores for ~8 minutes of that stage. ")
+SFTSTEPS_SEEDS = ("The same tokenizer (`--tok_batch 16`), semantic encoder, pretrained planner and policy at each seed, SFT for "
+                  "3,600 or 5,200 steps (each on its own cosine schedule, then the same 400 RSFT steps): the SFT budget "
+                  "alone. tokb16_s2_amd54 (`python evlp.py --name tokb16_s2_amd54 --seed 2 --tok_batch 16`, session 54) "
+                  "reused tokb16_sft5200_s2_amd54's stages up to pretraining. ")
 TOKDEC_SEEDS = ("Today's default (the lr1e3 runs of the LR table, whose seed 0 is the main job's default_amd51 bit for bit) "
                 "against the same 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone, seed for seed "
                 "on the AMD EPYC @ 2445 MHz: tokdec_amd52 (session 52, the section above) and `python evlp.py --name "
@@ -979,6 +1003,9 @@ LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd
 ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
 TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec_s2_amd53")))
 TOKB16_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_amd53", "tokb16_s1_amd53")))   # seed 2 not run
+SFT5200_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_sft5200_amd54", "tokb16_sft5200_s1_amd54", "tokb16_sft5200_s2_amd54")))
+SFTSTEPS_PAIRS = (("tokb16_amd53", "tokb16_sft5200_amd54"), ("tokb16_s1_amd53", "tokb16_sft5200_s1_amd54"),
+                  ("tokb16_s2_amd54", "tokb16_sft5200_s2_amd54"))
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
             "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
             "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
@@ -2167,6 +2194,10 @@ def report():
                section(lambda r: pipeline(r, "pipeline_tokb16_amd53.json", "A quarter of the tokenizer's batch in the whole "
                                           "pipeline", PIPELINE_TOKB16), "pipeline_tokb16_amd53.json"),
                paired_seeds("A quarter of the tokenizer's batch", TOKB16_PAIRS, "tok_batch", TOKB16_SEEDS, before=64),
+               section(lambda r: pipeline(r, "pipeline_tokb16_sft5200_amd54.json", "The quarter batch's time given to SFT",
+                                          PIPELINE_SFT5200), "pipeline_tokb16_sft5200_amd54.json"),
+               paired_seeds("The quarter batch's time given to SFT", SFT5200_PAIRS, "sft_steps", SFT5200_SEEDS),
+               paired_seeds("More SFT steps at the quarter batch", SFTSTEPS_PAIRS, "sft_steps", SFTSTEPS_SEEDS),
                section(lambda r: pipeline(r, "pipeline_tokdec_amd52.json", "The decoder trained alone in the whole pipeline",
                                           PIPELINE_TOKDEC), "pipeline_tokdec_amd52.json"),
                paired_seeds("The decoder trained alone", TOKDEC_PAIRS, "tok_dec_steps", TOKDEC_SEEDS, before=0),
