@@ -288,7 +288,17 @@ SFT5200_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--to
                  "pretraining trained in the run. Two settings differ from the default here (the `tok_batch` column is 64 in "
                  "the default's rows); the next section holds the tokenizer fixed. The policy (trained on true frames) is "
                  "each seed's default policy bit for bit (the same held-out pick / place). tokb16_sft5200_s1_amd54's SFT seconds "
-                 "(1,206) are not a measurement: other commands shared the cores for ~8 minutes of that stage. ")
+                 "(1,206) are not a measurement: other commands shared the cores for ~8 minutes of that stage. The cost, "
+                 "by results/profile_flops.json's counts (my arithmetic, the tokenizer's FLOPs taken in proportion to its "
+                 "batch): the tokenizer stage 33.7 -> 8.4 TFLOP, SFT +1,600 x 13.6 GFLOP = +21.7, the schedule 134.7 TFLOP "
+                 "against 138.3, 2.6% less. Reading: SR is higher at every seed (+0.044 / +0.024 / +0.022), the closed-loop "
+                 "subgoals at every seed (23.04 / 23.16 / 23.25 against 22.52 / 22.94 / 22.91 dB) and the closed-loop exact "
+                 "words (0.236 / 0.265 / 0.248 against 0.176 / 0.201 / 0.232); the held-out RSFT words at seeds 0 and 1 "
+                 "(0.336 / 0.398 against 0.309 / 0.324), not at seed 2 (0.320 against 0.324); stacking gains most (0.51 / "
+                 "0.54 / 0.55 against 0.39 / 0.43 / 0.45). The default's budget is better spent on SFT steps than on the "
+                 "tokenizer's batch, at every seed and at no extra cost. It is not the default yet: switching moves every table trained at today's default (table 1, "
+                 "the ablations, Fig. 6, App. B.1, the bench weights) and the main job off their config, which needs their "
+                 "pins and a fresh main job; the next session's step. ")
 SFTSTEPS_SEEDS = ("The same tokenizer (`--tok_batch 16`), semantic encoder, pretrained planner and policy at each seed, SFT for "
                   "3,600 or 5,200 steps (each on its own cosine schedule, then the same 400 RSFT steps): the SFT budget "
                   "alone. tokb16_s2_amd54 (`python evlp.py --name tokb16_s2_amd54 --seed 2 --tok_batch 16`, session 54) "
@@ -1996,6 +2006,7 @@ def targets():
     five = [r["eval"]["sr_mean"] for r in runs5] if all(runs5) else []
     low5 = min((statistics.mean(r["eval"]["sr_family"][x] for r in runs5) for x in FAMILIES), default=0) if five else 0
     lp = loc["stages"]["planner_pretrain"] if loc else None
+    sft5200 = [load(f"pipeline_{n}.json") for _, n in SFT5200_PAIRS]
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
         *([("... the same run repeated from scratch in session 31 (`python evlp.py --name default_amd31`"
@@ -2025,6 +2036,12 @@ def targets():
         *([("... today's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
             "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
             ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
+        *([("... with the quarter tokenizer batch's time given to SFT (`--tok_batch 16 --sft_steps 5200`, session 54: the "
+            "default's cost, not the default), seeds 0-2 on the AMD", "(same)",
+            f"{pm([r['eval']['sr_mean'] for r in sft5200])} (lowest family "
+            f"{min(statistics.mean(r['eval']['sr_family'][x] for r in sft5200) for x in FAMILIES):.2f})",
+            ok(min(r["eval"]["sr_mean"] for r in sft5200) >= 0.9), "pipeline_tokb16_sft5200_{amd54,s1_amd54,s2_amd54}.json")]
+          if all(sft5200) else []),
         *([(f"... today's default at seeds 0-2 on the AVX-512 AMD host, sessions 47-49 (`{amd47['command']}`, "
             "`python evlp.py --name default_sS_amd48 --seed S`: other kernels, other runs)", "(same)",
             f"{pm([e['sr_mean'] for e in fp32_512])} (lowest family {min(min(e['sr_family'].values()) for e in fp32_512):.2f})",
