@@ -262,13 +262,15 @@ PIPELINE_TOKB16 = ("Today's default with `--tok_batch 16` (not in the paper: the
 TOKB16_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok_batch 16`, seed for seed on the AMD EPYC @ "
                 "2445 MHz: tokb16_amd53 (the section above) and `python evlp.py --name tokb16_s1_amd53 --seed 1 "
                 "--tok_batch 16` (session 53, from scratch, nothing else running; the demos and semantic encoder are its "
-                "partner's bit for bit). Seed 2 not run. At seed 1 the smaller batch costs what seed 0 did not: the "
+                "partner's bit for bit). Seed 2 (session 54, `python evlp.py --name tokb16_s2_amd54 --seed 2 --tok_batch 16`) "
+                "reused tokb16_sft5200_s2_amd54's tokenizer and pretrained planner (trained in that run at these settings) "
+                "and tokdec_s2_amd53's demos and semantic encoder (its partner's); its SR is 0.153 against 0.161. At seed 1 the smaller batch costs what seed 0 did not: the "
                 "tokenizer 27.62 dB / 0.948 against 28.53 / 0.956, RSFT plan exact 0.301 against 0.324, held-out subgoals "
                 "22.38 against 22.69 dB, closed-loop subgoals 22.60 against 22.94, and SR 0.111 against 0.149 (the policy's "
                 "held-out pick / place, trained on true frames, the same). Its tokenizer stage took 119 s (seed 0: 139; "
                 "64 frames: 441 s in default_amd51), the pipeline 1,692 s. The batch screen's single initialization hid "
-                "this spread: at two seeds the quarter batch is a -0.02 SR trade for ~300 s, not a free one, and the "
-                "default stays at 64. ")
+                "this spread: at three seeds the quarter batch is a -0.02 SR trade for ~300 s, not a free one, and the "
+                "default stays at 64; spent on SFT steps instead, those ~300 s win more than that back (the sections below). ")
 PIPELINE_SFT5200 = ("Today's default with `--tok_batch 16 --sft_steps 5200` (not in the paper; session 54): the ~300 s the quarter "
                     "tokenizer batch saves (the sections above) given to SFT, whose steps cost ~0.185 s each in default_amd51 "
                     "(667 s for 3,600): 1,600 more. Seed 0, on the AMD EPYC @ 2445 MHz, from tokb16_amd53's demos, tokenizer, "
@@ -1012,7 +1014,7 @@ DEFAULT_RUNS = LR1E3_RUNS + ("ablations_lr1e3_s3_A_full", "ablations_lr1e3_s4_A_
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
 ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
 TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec_s2_amd53")))
-TOKB16_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_amd53", "tokb16_s1_amd53")))   # seed 2 not run
+TOKB16_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_amd53", "tokb16_s1_amd53", "tokb16_s2_amd54")))
 SFT5200_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_sft5200_amd54", "tokb16_sft5200_s1_amd54", "tokb16_sft5200_s2_amd54")))
 SFTSTEPS_PAIRS = (("tokb16_amd53", "tokb16_sft5200_amd54"), ("tokb16_s1_amd53", "tokb16_sft5200_s1_amd54"),
                   ("tokb16_s2_amd54", "tokb16_sft5200_s2_amd54"))
