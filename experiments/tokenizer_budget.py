@@ -47,6 +47,13 @@ def reward_floor(tok, V, n=256):
     return regions(x_t, evlp.to_u8(tok.decode(tok.encode(b["x_next"]))), x_next)
 
 
+def _patches(x, f):
+    """(B, 3, S, S) frames in [0, 1] -> (B * (S/f)^2, 3 f^2) uint8 rows, one per f x f patch."""
+    real = evlp.to_u8(x)
+    B, G = len(real), real.shape[1] // f
+    return real.reshape(B, G, f, G, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B * G * G, -1)
+
+
 @torch.no_grad()
 def partition_bound(tok, V, cfg):
     """What the encoder's code assignment alone allows: every held-out f x f patch replaced by the mean of the
@@ -54,9 +61,8 @@ def partition_bound(tok, V, cfg):
     a patch always gets one code, so distinct patches > codes used means patches share codes."""
     x, f = V["x_next"], cfg.tok_down
     ids = torch.cat([tok.encode(x[i:i + 256].to(cfg.device)).cpu() for i in range(0, len(x), 256)]).flatten().numpy()
-    real = evlp.to_u8(x)
+    real, patches = evlp.to_u8(x), _patches(x, f)
     B, G = len(real), cfg.grid
-    patches = real.reshape(B, G, f, G, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(len(ids), -1)
     codes, inv = np.unique(ids, return_inverse=True)
     sums = np.zeros((len(codes), patches.shape[1]))
     np.add.at(sums, inv, patches)
@@ -68,14 +74,6 @@ def partition_bound(tok, V, cfg):
             "per_family": {k: float(bound[fam == k].mean()) for k in envs.FAMILIES if (fam == k).any()}}
 
 
-def _patches(x, f):
-    """(B, 3, S, S) frames in [0, 1] -> (B * (S/f)^2, 3 f^2) uint8 rows, one per f x f patch."""
-    real = evlp.to_u8(x)
-    B, G = len(real), real.shape[1] // f
-    return real.reshape(B, G, f, G, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B * G * G, -1)
-
-
-@torch.no_grad()
 def lookup_bound(D, V, cfg):
     """What a code per patch allows, with no learning: a table of the distinct training patches (x_t and x_next),
     each its own code (valid while they number <= 2^tok_bits), and every held-out patch coded as itself where the

@@ -8,8 +8,8 @@ right object, its colour, its letter / size, and the right target; and whether i
 each belong to some object on the table (both true while the object is not: it binds one object's colour to
 another's letter), against the share of letters (sizes) on the table's tiles (blocks), where a letter drawn at
 random would be. An object that is not on the table means the planner cannot read the scene (which colour goes
-with which letter); a real but wrong object means it reads the scene and picks the wrong step. `named_*`: the rows whose instruction
-names the blocks' colour (move-color-to-zone), whose colour is there to be copied, as the zone's is.
+with which letter); a real but wrong object means it reads the scene and picks the wrong step. `named_*`: the rows
+whose instruction names the blocks' colour (move-color-to-zone), a colour there to be copied, as the zone's is.
 """
 import argparse
 import json
