@@ -287,8 +287,8 @@ SFT5200_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--to
                  "tokb16_sft5200_amd54 and tokb16_sft5200_s1_amd54 from tokb16_amd53's / tokb16_s1_amd53's stages up to "
                  "pretraining (`python evlp.py --name tokb16_sft5200_s1_amd54 --seed 1 --tok_batch 16 --sft_steps 5200`), "
                  "tokb16_sft5200_s2_amd54 from tokdec_s2_amd53's demos and semantic encoder (its partner's), its tokenizer and "
-                 "pretraining trained in the run. Two settings differ from the default here (the `tok_batch` column is 64 in "
-                 "the default's rows); the next section holds the tokenizer fixed. The policy (trained on true frames) is "
+                 "pretraining trained in the run. Two settings differ from the default here (the table shows sft_steps; "
+                 "tok_batch is 64 in the default's rows, 16 in the others); the next section holds the tokenizer fixed. The policy (trained on true frames) is "
                  "each seed's default policy bit for bit (the same held-out pick / place). tokb16_sft5200_s1_amd54's SFT seconds "
                  "(1,206) are not a measurement: other commands shared the cores for ~8 minutes of that stage. The cost, "
                  "by results/profile_flops.json's counts (my arithmetic, the tokenizer's FLOPs taken in proportion to its "
@@ -1016,8 +1016,7 @@ ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28"
 TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec_s2_amd53")))
 TOKB16_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_amd53", "tokb16_s1_amd53", "tokb16_s2_amd54")))
 SFT5200_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_sft5200_amd54", "tokb16_sft5200_s1_amd54", "tokb16_sft5200_s2_amd54")))
-SFTSTEPS_PAIRS = (("tokb16_amd53", "tokb16_sft5200_amd54"), ("tokb16_s1_amd53", "tokb16_sft5200_s1_amd54"),
-                  ("tokb16_s2_amd54", "tokb16_sft5200_s2_amd54"))
+SFTSTEPS_PAIRS = tuple((a, b) for (_, a), (_, b) in zip(TOKB16_PAIRS, SFT5200_PAIRS))   # the same tokenizer, SFT 3,600 vs 5,200
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
             "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
             "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "

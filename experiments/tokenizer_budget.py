@@ -54,6 +54,16 @@ def _patches(x, f):
     return real.reshape(B, G, f, G, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B * G * G, -1)
 
 
+def _frames(patches, B, S, f):
+    """The inverse of _patches: (B * (S/f)^2, 3 f^2) rows -> (B, S, S, 3) frames."""
+    return patches.reshape(B, S // f, S // f, f, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B, S, S, 3)
+
+
+def _as_void(patches):
+    """Each row as one opaque value, for np.unique / np.isin over whole patches."""
+    return np.ascontiguousarray(patches).view(np.dtype((np.void, patches.shape[1]))).ravel()
+
+
 @torch.no_grad()
 def partition_bound(tok, V, cfg):
     """What the encoder's code assignment alone allows: every held-out f x f patch replaced by the mean of the
@@ -61,15 +71,14 @@ def partition_bound(tok, V, cfg):
     a patch always gets one code, so distinct patches > codes used means patches share codes."""
     x, f = V["x_next"], cfg.tok_down
     ids = torch.cat([tok.encode(x[i:i + 256].to(cfg.device)).cpu() for i in range(0, len(x), 256)]).flatten().numpy()
-    real, patches = evlp.to_u8(x), _patches(x, f)
-    B, G = len(real), cfg.grid
+    patches, B = _patches(x, f), len(x)
     codes, inv = np.unique(ids, return_inverse=True)
     sums = np.zeros((len(codes), patches.shape[1]))
     np.add.at(sums, inv, patches)
     mean = np.round(sums / np.bincount(inv)[:, None])[inv].astype(np.uint8)
-    bound = evlp.psnr(real, mean.reshape(B, G, G, f, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(real.shape))
+    bound = evlp.psnr(_frames(patches, B, cfg.image_size, f), _frames(mean, B, cfg.image_size, f))
     fam = evlp._family_of(V["task"])
-    distinct = len(np.unique(np.ascontiguousarray(patches).view(np.dtype((np.void, patches.shape[1])))))
+    distinct = len(np.unique(_as_void(patches)))
     return {"distinct_patches": distinct, "codes_used": len(codes), "psnr": float(bound.mean()),
             "per_family": {k: float(bound[fam == k].mean()) for k in envs.FAMILIES if (fam == k).any()}}
 
@@ -82,16 +91,14 @@ def lookup_bound(D, V, cfg):
     f = cfg.tok_down
     table = np.unique(_patches(torch.cat([D["x_t"], D["x_next"]]), f), axis=0)
     held = _patches(V["x_next"], f)
-    as_row = lambda p: np.ascontiguousarray(p).view(np.dtype((np.void, p.shape[1]))).ravel()
-    seen = np.isin(as_row(held), as_row(table))
+    seen = np.isin(_as_void(held), _as_void(table))
     rec, missing = held.copy(), np.flatnonzero(~seen)
     entries = torch.tensor(table, dtype=torch.float32)
     for i in range(0, len(missing), 4096):
         rows = missing[i:i + 4096]
         rec[rows] = table[torch.cdist(torch.tensor(held[rows], dtype=torch.float32), entries).argmin(1).numpy()]
     B, S = len(V["x_next"]), cfg.image_size
-    unpatch = lambda p: p.reshape(B, S // f, S // f, f, f, 3).transpose(0, 1, 3, 2, 4, 5).reshape(B, S, S, 3)
-    real, recon = unpatch(held), unpatch(rec)
+    real, recon = _frames(held, B, S, f), _frames(rec, B, S, f)
     p, fam = evlp.psnr(real, recon), evlp._family_of(V["task"])
     pooled_mse = ((real.astype(np.float64) - recon) ** 2).mean()
     pooled = float(10 * np.log10(255.0 ** 2 / pooled_mse)) if pooled_mse else 100.0   # identical: psnr's 100 dB
