@@ -67,7 +67,7 @@ class Config:
     tok_dec_hidden: int = 0         # not in the paper: > 0 = the decoder reads each token's bits through a 1 x 1 MLP of this
                                     # width first (a code's patch is a lookup more than a smooth function of its bits)
     tok_steps: int = 2000           # training steps
-    tok_batch: int = 64             # frames per step (the tokenizer stage is a quarter of the pipeline's FLOPs, in proportion)
+    tok_batch: int = 16             # frames per step (64 until session 55: the quarter batch's time went to SFT steps)
     tok_lr: float = 6e-3            # peak learning rate
     entropy_weight: float = 0.1     # LFQ entropy loss weight (per-sample minus codebook entropy)
     entropy_temp: float = 0.01      # LFQ entropy temperature
@@ -94,7 +94,7 @@ class Config:
     lr: float = 1e-3                # planner peak learning rate (AdamW, 3% warmup, cosine; App. C.2); 2e-3 until session 27
     weight_decay: float = 0.01      # AdamW weight decay (App. C.2)
     pretrain_steps: int = 800       # IDM + FDM joint pretraining steps (Sec. 2.2)
-    sft_steps: int = 3600           # SFT steps (Eq. 3)
+    sft_steps: int = 5200           # SFT steps (Eq. 3); 3600 until session 55
     rsft_steps: int = 400           # RSFT steps (Eq. 5); SFT-only variants train as long with SFT
     last_lr: float = 0.0            # peak LR of that last stage (RSFT / SFT-more); 0 = lr (re-warms to the peak)
     samples: int = 8                # K: subgoal samples per condition for the RL term
@@ -1175,7 +1175,7 @@ def save_ckpt(path, modules, cfg, metrics):
     os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
 
 
-BEFORE_FIELD = {"sem_warmup": 0.03}   # a field's value in configs saved before it existed, where its default has moved
+BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64}   # a field's value in configs saved before it existed, where its default has moved
 
 
 def config_from_dict(d):

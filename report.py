@@ -134,21 +134,24 @@ def table1(r, name="table1.json", title="Table 1 analog", intro=""):
     return out + stale(r)
 
 
-MAIN = ("Today's default config at seed 0: `python evlp.py` in a fresh clone (no `runs/`, nothing copied), with "
-        "nothing else running on the machine, so its stage seconds are a measurement of that machine (session 28; the "
-        "Intel Xeon's run of session 23's default: RESULTS.md, \"The main job on the Intel machine\"). ")
+MAIN = ("Today's default config at seed 0 (since session 55: the tokenizer on 16 frames a step and 5,200 SFT steps, "
+        "RESULTS.md \"The quarter batch's time given to SFT\"): `python evlp.py` in a fresh clone (no `runs/`, nothing "
+        "copied), with nothing else running on the machine, so its stage seconds are a measurement of that machine "
+        "(session 55). The main job of sessions 28-54, session 27-54's default (64 frames, 3,600 SFT steps): RESULTS.md, "
+        "\"The main job on another CPU kind\" (`results/pipeline_default_amd28.json`); the Intel Xeon's run of session "
+        "23's default: RESULTS.md, \"The main job on the Intel machine\". ")
 
 
 def main_intro(r):
-    """MAIN, and whether the run repeats lr1e3_amd25 (the same config and seed, assembled from earlier sessions' stages)."""
-    twin = load("pipeline_lr1e3_amd25.json")
+    """MAIN, and whether the run repeats tokb16_sft5200_amd54 (the same config and seed, assembled from earlier stages)."""
+    twin = load("pipeline_tokb16_sft5200_amd54.json")
     same = twin is not None and twin["stages"] == r["stages"] and twin["eval"] == r["eval"]
-    return MAIN + ("Every held-out and closed-loop number equals lr1e3_amd25's (RESULTS.md), the same config and seed "
-                   "assembled in sessions 24-25 from default_amd24's first stages: the pipeline repeats itself bit for "
-                   "bit on one machine across sessions and commits. " if same else "")
+    return MAIN + ("Every held-out and closed-loop number equals tokb16_sft5200_amd54's (RESULTS.md), the same config and "
+                   "seed assembled in sessions 53-54 from tokb16_amd53's stages up to pretraining: the pipeline repeats "
+                   "itself bit for bit on one machine across sessions and commits. " if same else "")
 MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code), the README's main job until session 28: "
               "the default of its day, the planner's peak LR 2e-3 (at later commits add `--lr 2e-3`). The Intel machine "
-              "has not been lent since, so today's default has not run on it. ")
+              "has not been lent since, so session 27-54's default has not run on it. ")
 LR2_AT = ("Trained at the default of its day, the planner's peak LR 2e-3 (the default until session 27, when three seed "
           "pairs moved it to 1e-3: the LR table in RESULTS.md); at later commits add `--lr 2e-3` to the command to "
           "reproduce it. ")
@@ -158,7 +161,7 @@ TABLE1_B12 = ("The README's table 1 until session 30: the paper's table 1 system
               "`BATCH12` in tables.py, the default since session 22 and the budget table's "
               "`batch12`: batch 24's samples in twice the updates, 3.3x its SR over three seeds at about its cost). evlp_rsft "
               "and evlp_sft are the budget table's batch12 and batch12_sft runs, reused whole. ")
-TABLE1_LR1E3 = ("The paper's table 1 systems at today's default config (batch 12's schedule as in table1_b12 of RESULTS.md, the semantic warmup "
+TABLE1_LR1E3 = ("The paper's table 1 systems at session 27-54's default config (batch 12's schedule as in table1_b12 of RESULTS.md, the semantic warmup "
                 "10% and the planner's peak LR 1e-3; `TABLES[\"table1_lr1e3\"]` in tables.py), on the AMD EPYC. Each seed's evlp_rsft "
                 "is that seed's default run reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26: the same config); the "
                 "others start from its demos, tokenizer, semantic encoder and, where the fields match, its policy. Filled over "
@@ -172,7 +175,7 @@ ABLATIONS = ("On the batch-24 schedule (the default until session 22, `BATCH24`)
              "(the AMD EPYC machine; C: session 2's machine), seed 1 the batch-24 default "
              "trained from scratch on the Intel Xeon one (`ablations_s1_A_full`; seed 2 has only A_full, also Intel: the vision "
              "table's seed-2 base). ")
-ABLATIONS_LR1E3 = ("At today's default config (`TABLES[\"ablations_lr1e3\"]` in tables.py: ablations_b12's systems without its two "
+ABLATIONS_LR1E3 = ("At session 27-54's default config (`TABLES[\"ablations_lr1e3\"]` in tables.py: ablations_b12's systems without its two "
                    "pins, the planner's peak LR 2e-3 and the 3% semantic warmup), on the AMD EPYC. A_full is each seed's default run "
                    "reused whole (lr1e3_amd25, lr1e3_s1_amd26, lr1e3_s2_amd26) and F_wo_rl table 1's evlp_sft (the same config; at "
                    "seed 2 both retrained in session 34, after the runs of session 26 were not kept, to every measurement "
@@ -188,9 +191,9 @@ ABLATIONS_B12 = ("The README's tables 3 and 4 until session 31, on the default c
 
 PIPELINE_B24 = ("`python evlp.py` with the config that was the default until session 22 (batch 24: 400 pretraining, 1,800 SFT, "
                 "200 RSFT and 600 policy steps), renamed from `runs/default` to `runs/default_b24`; today's command for it is "
-                "`python evlp.py --name default_b24 --batch 24 --pretrain_steps 400 --sft_steps 1800 --rsft_steps 200 "
+                "`python evlp.py --name default_b24 --sem_warmup 0.03 --lr 2e-3 --tok_batch 64 --batch 24 --pretrain_steps 400 --sft_steps 1800 --rsft_steps 200 "
                 "--policy_steps 600`. ")
-PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): today's default config, before the pipeline "
+PIPELINE_S22A = ("`python evlp.py` at commit d7497fb (`git checkout d7497fb`): the default config of session 22, before the pipeline "
                  "reseeded after every stage, renamed `runs/default_b12_s22a`. Its demos, tokenizer and semantic encoder are the "
                  "same bytes as those of the budget table's `budget_s0_batch12` (same config and seed, SR 0.137), which loaded them "
                  "instead of training them, so the two planners start from other random numbers. ")
@@ -200,9 +203,9 @@ PIPELINE_AMD24 = ("The default config of session 24 (peak LR 2e-3, the default u
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
-BENCH = "bench_ablations_lr1e3_s0_A_full.json"   # the bench the targets and README read: today's default run's weights
-BENCH_S0 = ("Today's default config at seed 0 on the AMD EPYC (AVX2), session 39: `runs/ablations_lr1e3_s0_A_full`, the "
-            "ablation table's A_full, whose every measurement equals the main job's above. Every sampling time in the "
+BENCH = "bench_ablations_lr1e3_s0_A_full.json"   # the bench the targets and README read: session 27-54's default run's weights
+BENCH_S0 = ("Session 27-54's default config at seed 0 on the AMD EPYC (AVX2), session 39: `runs/ablations_lr1e3_s0_A_full`, the "
+            "ablation table's A_full, whose every measurement equals session 27-54's main job's (`results/pipeline_default_amd28.json`). Every sampling time in the "
             "file comes from one set of interleaved rounds (after a warm-up round, each of 5 rounds calls every variant "
             "once and the best of each is kept), so no ratio compares two different minutes of the VM. AR and MaskGIT "
             "run on the one-pass weights with their input embedding (the sub-ids read back in) untrained: a cost "
@@ -218,16 +221,17 @@ BENCH_AMD = ("Session 24's default run (`python evlp.py --name default_amd24`) o
 BENCH_INTEL = ("Session 14's `python evlp.py bench` on the Intel Xeon (AVX-512), the README's bench until session 27, timed "
                "with the old protocol: each variant in its own calls (best of 3, AR once), the sweeps in separate calls "
                "minutes apart. The Intel machine has not been lent since, so it has not been timed again.")
-CPU_KINDS = (("pipeline_default.json", "AVX2"), ("pipeline_default_amd47.json", "AVX-512"),
-             ("pipeline_default_amp_amd47.json", "AVX-512, `--amp true`"))   # today's default at seed 0 on two AMD kinds
+CPU_KINDS = (("pipeline_default_amd28.json", "AVX2"), ("pipeline_default_amd47.json", "AVX-512"),
+             ("pipeline_default_amp_amd47.json", "AVX-512, `--amp true`"))   # session 27-54's default at seed 0 on two AMD kinds
 CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC @ 2596 MHz with AVX-512 and its "
-                   "BF16 instructions (the README's runs used one @ 2445 MHz with AVX2 only), and trained today's default "
+                   "BF16 instructions (the README's runs used one @ 2445 MHz with AVX2 only), and trained session 27-54's default "
                    "at seed 0 on it from scratch, one run after the other with nothing else running: as it is, "
                    "`python evlp.py --name default_amd47`, and with every training step under bfloat16 autocast, "
                    "`python evlp.py --name default_amp_amd47 --amp true` (not in the paper, not the default: the weights, "
                    "the optimizer and attention stay float32, held-out measurements and evaluation run in float32; the "
                    "first version, c348156's, attention in bfloat16 too, took 1,947 s: RESULTS.md, \"Where the time goes\"). The "
-                   "first row is the README's main job, the same config and seed on the AVX2 host. ")
+                   "first row is the README's main job of sessions 28-54 (`python evlp.py` in session 28), the same config and seed on "
+                   "the AVX2 host. ")
 BENCH_AMD47 = ("Session 47's bench on the AVX-512 AMD host, with the weights of `python evlp.py --name default_amd47` "
                "(the section above), timed as the README's bench (one set of interleaved rounds).")
 PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr 2e-3`) with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
@@ -235,9 +239,9 @@ PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr
                  "from runs/default_amd24 (so the same demos and encoders as the section above, whose SR is 0.133), the "
                  "rest trained by the command above. The stage seconds are not comparable with the section above: the "
                  "policy stage, which the flag does not touch, took 208 s against 156 s (the VM ran slower that hour). ")
-PIPELINE_TOKDEC = ("Today's default with its 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone "
+PIPELINE_TOKDEC = ("Session 27-54's default with its 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone "
                    "(`--tok_dec_steps`, not in the paper; RESULTS \"Is it the decoder?\"), seed 0, from scratch in session "
-                   "52 on the CPU kind of the main job's default_amd51 run (SR 0.125, tokenizer 27.46 dB / 0.948, RSFT plan "
+                   "52 on the CPU kind of default_amd51 (session 27-54's main job again: SR 0.125, tokenizer 27.46 dB / 0.948, RSFT plan "
                    "exact 0.309, closed-loop subgoal PSNR 22.52; 1,993 s, tokenizer stage 441 s). One seed: the tokenizer "
                    "gains 0.98 dB and passes SSIM 0.95 overall (not in the matching and shape families) in 369 s, the "
                    "planner's held-out words and subgoals and the closed loop move up with it (SR 0.140); the policy trains "
@@ -250,8 +254,8 @@ TOK_BATCH_READING = ("16 frames a step reach 28.06 dB (SSIM 0.953) in 180 s, 32 
                      "tokenizer: 27.46-28.53 dB over seeds 0-2), not in the batch's order, and a quarter of it trains "
                      "2.4x faster. One initialization, though: in the pipeline the quarter batch gains 0.23 dB at seed 0 "
                      "and loses 0.91 at seed 1 (the sections below).")
-PIPELINE_TOKB16 = ("Today's default with `--tok_batch 16` (not in the paper: the batch screen above), seed 0, from scratch "
-                   "in session 53 on the CPU kind of the main job's default_amd51 run (SR 0.125, tokenizer 27.46 dB / "
+PIPELINE_TOKB16 = ("Session 27-54's default with `--tok_batch 16` (not in the paper: the batch screen above), seed 0, from scratch "
+                   "in session 53 on the CPU kind of default_amd51 (session 27-54's main job again: SR 0.125, tokenizer 27.46 dB / "
                    "0.948 in 441 s, 1,993 s in all), nothing else running. The tokenizer gets 27.69 dB / 0.949 (2,581 "
                    "codes against 2,585) in 139 s instead of 441; the semantic encoder is the default's bit for bit "
                    "(the same retrieval); the planner's held-out words (RSFT plan exact 0.305 against 0.309), its "
@@ -259,7 +263,7 @@ PIPELINE_TOKB16 = ("Today's default with `--tok_batch 16` (not in the paper: the
                    "default's within a seed's spread, and so is SR: 0.121 against 0.125 (the default over seeds 0-2: "
                    "0.125-0.161). The pipeline took 1,688 s against 1,993, -302 s of it in the tokenizer stage. At seed "
                    "1 (the next section) the tokenizer loses 0.91 dB and SR 0.038: not the default. ")
-TOKB16_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok_batch 16`, seed for seed on the AMD EPYC @ "
+TOKB16_SEEDS = ("Session 27-54's default (the lr1e3 runs of the LR table) against `--tok_batch 16`, seed for seed on the AMD EPYC @ "
                 "2445 MHz: tokb16_amd53 (the section above) and `python evlp.py --name tokb16_s1_amd53 --seed 1 "
                 "--tok_batch 16` (session 53, from scratch, nothing else running; the demos and semantic encoder are its "
                 "partner's bit for bit). Seed 2 (session 54, `python evlp.py --name tokb16_s2_amd54 --seed 2 --tok_batch 16`) "
@@ -270,8 +274,8 @@ TOKB16_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok
                 "held-out pick / place, trained on true frames, the same). Its tokenizer stage took 119 s (seed 0: 139; "
                 "64 frames: 441 s in default_amd51), the pipeline 1,692 s. The batch screen's single initialization hid "
                 "this spread: at three seeds the quarter batch is a -0.02 SR trade for ~300 s, not a free one, and the "
-                "default stays at 64; spent on SFT steps instead, those ~300 s win more than that back (the sections below). ")
-PIPELINE_SFT5200 = ("Today's default with `--tok_batch 16 --sft_steps 5200` (not in the paper; session 54): the ~300 s the quarter "
+                "default stayed at 64 in session 53; spent on SFT steps instead, those ~300 s win more than that back (the sections below). ")
+PIPELINE_SFT5200 = ("Session 27-54's default with `--tok_batch 16 --sft_steps 5200` (not in the paper; session 54): the ~300 s the quarter "
                     "tokenizer batch saves (the sections above) given to SFT, whose steps cost ~0.185 s each in default_amd51 "
                     "(667 s for 3,600): 1,600 more. Seed 0, on the AMD EPYC @ 2445 MHz, from tokb16_amd53's demos, tokenizer, "
                     "semantic encoder and pretrained planner (copied into the run directory: the stage seconds below start at "
@@ -282,7 +286,7 @@ PIPELINE_SFT5200 = ("Today's default with `--tok_batch 16 --sft_steps 5200` (not
                     "encoder, pretrained planner and policy) only the SFT budget differs: RSFT plan exact 0.336 against 0.305, "
                     "held-out subgoals 22.70 against 22.24 dB, closed-loop exact words 0.236 against 0.207, SR 0.169 against 0.121 "
                     "(the default: 0.125), stacking 0.505 against 0.355. ")
-SFT5200_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--tok_batch 16 --sft_steps 5200`, the default's cost "
+SFT5200_SEEDS = ("Session 27-54's default (the lr1e3 runs of the LR table) against `--tok_batch 16 --sft_steps 5200`, the default's cost "
                  "spent otherwise (the section above), seed for seed on the AMD EPYC @ 2445 MHz (session 54): "
                  "tokb16_sft5200_amd54 and tokb16_sft5200_s1_amd54 from tokb16_amd53's / tokb16_s1_amd53's stages up to "
                  "pretraining (`python evlp.py --name tokb16_sft5200_s1_amd54 --seed 1 --tok_batch 16 --sft_steps 5200`), "
@@ -298,14 +302,14 @@ SFT5200_SEEDS = ("Today's default (the lr1e3 runs of the LR table) against `--to
                  "words (0.236 / 0.265 / 0.248 against 0.176 / 0.201 / 0.232); the held-out RSFT words at seeds 0 and 1 "
                  "(0.336 / 0.398 against 0.309 / 0.324), not at seed 2 (0.320 against 0.324); stacking gains most (0.51 / "
                  "0.54 / 0.55 against 0.39 / 0.43 / 0.45). The default's budget is better spent on SFT steps than on the "
-                 "tokenizer's batch, at every seed and at no extra cost. It is not the default yet: switching moves every table trained at today's default (table 1, "
-                 "the ablations, Fig. 6, App. B.1, the bench weights) and the main job off their config, which needs their "
-                 "pins and a fresh main job; the next session's step. ")
+                 "tokenizer's batch, at every seed and at no extra cost: session 55 made it the default (the main job above is its "
+                 "seed 0 from scratch); the tables, Fig. 6 and App. B.1 stay at session 27-54's default (tables.py pins "
+                 "`tok_batch=64`, `sft_steps=3600` for them). ")
 SFTSTEPS_SEEDS = ("The same tokenizer (`--tok_batch 16`), semantic encoder, pretrained planner and policy at each seed, SFT for "
                   "3,600 or 5,200 steps (each on its own cosine schedule, then the same 400 RSFT steps): the SFT budget "
                   "alone. tokb16_s2_amd54 (`python evlp.py --name tokb16_s2_amd54 --seed 2 --tok_batch 16`, session 54) "
                   "reused tokb16_sft5200_s2_amd54's stages up to pretraining. ")
-TOKDEC_SEEDS = ("Today's default (the lr1e3 runs of the LR table, whose seed 0 is the main job's default_amd51 bit for bit) "
+TOKDEC_SEEDS = ("Session 27-54's default (the lr1e3 runs of the LR table, whose seed 0 is default_amd51, session 27-54's main job again, bit for bit) "
                 "against the same 2,000 tokenizer steps split into 1,400 joint and 600 of the decoder alone, seed for seed "
                 "on the AMD EPYC @ 2445 MHz: tokdec_amd52 (session 52, the section above) and `python evlp.py --name "
                 "tokdec_sS_amd53 --seed S --tok_steps 1400 --tok_dec_steps 600` for S = 1, 2 (session 53), each from "
@@ -318,18 +322,18 @@ TOKDEC_SEEDS = ("Today's default (the lr1e3 runs of the LR table, whose seed 0 i
                 "subgoals (23.01 / 23.06 / 22.93 dB against 22.52 / 22.94 / 22.91) too, but not SR: the seed-0 gain was "
                 "that seed's spread. The tokenizer stage took 369 / 406 / 408 s, 33-72 s less than the 2,000 joint steps' 441 s "
                 "in default_amd51 (the seed 1-2 partners copied their tokenizers: no stage time of their own). Not a default change: SR does not "
-                "move, and every table and study at today's default (table 1, the ablations, Fig. 6, App. B.1, the "
+                "move, and every table and study at session 27-54's default (table 1, the ablations, Fig. 6, App. B.1, the "
                 "notebooks' run) would leave its config for that time and a better tokenizer that the "
                 "closed loop does not use. ")
 PIPELINE_LR1E3 = ("Session 25's default with the planner's peak LR halved (`--lr 1e-3`, the default since session 27, so at "
-                  "later commits this is `python evlp.py`'s config at seed 0; at batch 24 it wrote better words and got a "
+                  "sessions 27-54's commits this is `python evlp.py`'s config at seed 0; at batch 24 it wrote better words and got a "
                   "higher SR at each of seeds 0, 1 and 2), seed 0, AMD EPYC (session 25), its collect, tokenizer and semantic "
                   "stages copied from runs/default_amd24 (SR 0.133) as in the section above. Stage seconds: the VM ran "
                   "~1.5x slower that hour (policy stage 231 s against 156 s). ")
-PIPELINE_ET01 = ("Today's default (peak LR 1e-3) with the LFQ entropy temperature at 0.1 instead of 0.01 (`--entropy_temp "
+PIPELINE_ET01 = ("Session 27-54's default (peak LR 1e-3) with the LFQ entropy temperature at 0.1 instead of 0.01 (`--entropy_temp "
                  "0.1`: the tokenizer screen's best setting at the default's 2,000 steps, 29.58 dB trained alone), seed 0, "
                  "AMD EPYC (session 27), on runs/default_amd24's demos (copied; collect is deterministic). Its semantic "
-                 "encoder came out bit for bit default_amd24's (each stage reseeds), so against lr1e3_amd25 (today's default "
+                 "encoder came out bit for bit default_amd24's (each stage reseeds), so against lr1e3_amd25 (session 27-54's default "
                  "at seed 0 on the same demos and semantic encoder) only the tokenizer, and through it the spatial "
                  "encoder's start and the planner's image targets, differ. Its stage seconds are not a measurement: the "
                  "tokenizer stage was paused ~5 minutes while CI ran. ")
@@ -339,7 +343,7 @@ PIPELINE_MASKGIT = ("Not in the paper's tables 1-5: the planner with `--maskgit_
                     "the positions (`maskgit_training_known`) and the image loss counts the rest; there is no RSFT (Eq. 4's "
                     "log P is the one-pass head's), so the last stage is 400 more SFT steps, as for SFT only. Seed 0, AMD "
                     "EPYC, session 39, nothing else running; its demos, tokenizer, semantic encoder and policy copied from "
-                    "`runs/ablations_lr1e3_s0_A_full` (the main job's: the stages the command alone trains), the planner "
+                    "`runs/ablations_lr1e3_s0_A_full` (session 27-54's main job's: the stages the command alone trains), the planner "
                     "stages trained by the command. Teacher-forced FDM numbers are the first pass's (no sub-ids given); plan "
                     "and subgoal numbers use the 8-pass greedy decoding. Against SFT only, the same seed, stages and budget "
                     "with the one-pass head (table 1's evlp_sft/seed0): SR 0.062 vs 0.129 (EVLP RSFT 0.125, EVLP-AR 0.029), "
@@ -369,14 +373,14 @@ PIPELINE_MASKGIT_S2 = ("The section above at seed 2 (`python evlp.py --name mask
                        "22.45 vs 22.92 dB, reward -0.934 vs -0.748; words equal (LA exact 0.230 vs 0.226, valid 0.351 vs 0.357). "
                        "Over the three seeds: **SR 0.097 +- 0.025 vs 0.143 +- 0.014, paired -0.047 +- 0.015**, the one-pass head "
                        "ahead at every seed. ")
-PIPELINE_REGSEM = ("Today's default with the region-level SigLIP loss for the semantic stand-in (`--sem_region_weight 1`, not "
+PIPELINE_REGSEM = ("Session 27-54's default with the region-level SigLIP loss for the semantic stand-in (`--sem_region_weight 1`, not "
                    "in the paper, session 32): besides the caption loss, every semantic step pairs the feature at each visible "
                    "object's drawn centre with the object's name (\"pink letter B\", \"small red block\"; `region_siglip_loss`), "
-                   "the dense image-text knowledge a web-pretrained SigLIP brings and this stand-in lacked (today's default rejects a "
+                   "the dense image-text knowledge a web-pretrained SigLIP brings and this stand-in lacked (session 27-54's default rejects a "
                    "caption with one letter swapped in 0.57-0.61 of held-out frames over seeds 0-2, chance 0.5; a linear probe "
                    "reads a tile's letter from its features in 0.44, `letter_probe.py --run lr1e3_amd25`). Seed 0, AMD EPYC, its tokenizer copied from "
                    "runs/default (the same config and seed; its demos were collected again, bit for bit the default's plus the "
-                   "objects' names and centres), so against the main job above (today's default at seed 0) only the semantic "
+                   "objects' names and centres), so against session 27-54's main job (that default at seed 0) only the semantic "
                    "encoder differs, and through it the planner's frozen features. Its semantic stage shared the CPU with a "
                    "short test run (its seconds are not a measurement); the later stages ran alone. ")
 PRETRAIN_COPY = (" Every row starts from the tokenizer and semantic encoder of a runs/default trained in session 24 on the AMD "
@@ -402,22 +406,22 @@ PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic enc
                      "while tests ran); the third is the second at 2e-3.")
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
-               "`python evlp.py --name default_semwarm3 --sem_warmup 0.03`. ")
-FIG6_LR1E3 = ("At today's default config (peak LR 1e-3), seeds 0-2 (sessions 34-35) and 3-4 (session 43). Each seed's "
+               "`python evlp.py --name default_semwarm3 --sem_warmup 0.03 --lr 2e-3 --tok_batch 64 --sft_steps 3600`. ")
+FIG6_LR1E3 = ("At session 27-54's default config (peak LR 1e-3; since session 55 the command needs `--tok_batch 64 --sft_steps 3600` for it), seeds 0-2 (sessions 34-35) and 3-4 (session 43). Each seed's "
               "default run is the ablation table's A_full (`ablations_lr1e3_s<seed>_A_full`, trained again by `python evlp.py "
               "--name ablations_lr1e3_s<seed>_A_full --seed <seed>`: seed 2 in session 34, seeds 0 and 1 in session 35, every "
               "measurement and the SR per family equal to the earlier runs of that config; seeds 3 and 4 by the five-seed "
               "command above, session 43). Its RSFT and SFT-only runs have exactly the configs of the ablation table's "
               "A_full and F_wo_rl rows (the SFT-only runs of seeds 0 and 1, trained here, equal F_wo_rl's SR per family and "
               "plan exact; at seeds 3 and 4 both are those rows, reused whole); only the decoded-reference RSFT is new. ")
-COMPRESS_LR1E3 = ("At today's default config (peak LR 1e-3), from each seed's default run (`ablations_lr1e3_s<seed>_A_full`, the "
+COMPRESS_LR1E3 = ("At session 27-54's default config (peak LR 1e-3; since session 55 the command needs `--tok_batch 64 --sft_steps 3600` for it), from each seed's default run (`ablations_lr1e3_s<seed>_A_full`, the "
                   "ablation table's A_full, which is also the dynamic-reward row, reused whole; seed 2's rows were written in "
                   "session 34 by the one-seed command of that day and rewritten, equal, from its runs; seeds 3 and 4 added in session 46, "
                   "`--seeds 3` then `--seeds 4`). ")
 W3_AT = ("Trained from session 22's default (3% semantic warmup, `runs/default_semwarm3`) by the command above at "
          "commit 93542d8 (`git checkout 93542d8`; its runs renamed with `semwarm3`). ")
 B24_AT = ("Trained from the batch-24 default (the default until session 22) by the command above at commit f5038b2 "
-          "(`git checkout f5038b2`; at later commits the command trains from today's default). ")
+          "(`git checkout f5038b2`; at later commits the command trains from the default of that commit). ")
 
 
 def ablations(r, name="ablations.json", title="Ablations, tables 3 and 4", intro=ABLATIONS):
@@ -456,7 +460,7 @@ def runs_table(r, title, intro):
 
 def budget(r):
     return runs_table(r, "Training budget (not in the paper)",
-                      "On the batch-24 schedule (the default until session 22; `batch12` is today's default). "
+                      "On the batch-24 schedule (the default until session 22; `batch12` is the schedule of every default since, with 5,200 SFT steps since session 55). "
                       "The batch-24 default (`A_full`) against SFT trained 3600 instead of 1800 steps and the policy 1800 instead of 600, "
                       "then 200 steps of RSFT (`long_rsft`), of more SFT (`long_sft`, the no-RL control) or none (`long_no_last`), the language planner (w/o Gen, table 5) at the same budget (`long_lang`) "
                       "long_rsft with the copy-prior queries (`long_qxt`, `--query_from_image true`) and at half the peak LR "
@@ -751,7 +755,7 @@ def word_policy(r):
     return out
 
 
-LANGUAGE_POLICY = ("Table 1's language planner (w/o Gen) at today's default, reused whole from table1_lr1e3, against the same "
+LANGUAGE_POLICY = ("Table 1's language planner (w/o Gen) at session 27-54's default, reused whole from table1_lr1e3, against the same "
                    "planner (its three planner stages shared) with a word-only policy trained 3x as long (3,600 steps), and "
                    "table 1's EVLP RSFT planner with its multimodal policy trained as long (`evlp_policy_x3`); not in the "
                    "paper. The visual planner (its planner stages from table 1) and the end-to-end CLIPort at 3,600 policy steps "
@@ -791,7 +795,7 @@ def tokenizer_weighting(r):
 def tokenizer_kernel(r):
     return tokenizer_budget(r, "Would an encoder that sees its neighbours separate more patches?", "tokenizer_kernel.json",
                             "The same measurements and machine as the capacity screen (session 44), on runs/" + r["run"] + "'s demos "
-                            "(the default config at seed 0; its tokenizer, the `run` row, is the main job's): 400-step runs of "
+                            "(the default config at seed 0; its tokenizer, the `run` row, is session 27-54's main job's): 400-step runs of "
                             "the default tokenizer and of its encoder with 3 x 3 instead of 1 x 1 convolutions "
                             "(`tok_enc_kernel=3`: each token's bits then depend on the neighbouring patches too; the "
                             "planner's spatial encoder is this encoder), alone and with the softer entropy temperature. "
@@ -805,7 +809,7 @@ def tokenizer_kernel(r):
 def tokenizer_bits(r):
     return tokenizer_budget(r, "Do more bits per token separate the patches? A codebook screen:", "tokenizer_bits.json",
                             "The same measurements as the tables above, on " + r["machine"] + ", on runs/" + r["run"] + "'s "
-                            "demos (the default config at seed 0; its tokenizer, the `run` row, is the main job's, retrained "
+                            "demos (the default config at seed 0; its tokenizer, the `run` row, is session 27-54's main job's, retrained "
                             "in session 52 to the same 27.46 dB): 400-step runs of the default 16-bit tokenizer and of 18 "
                             "(Open-MAGVIT2's), 24 and 32 bits per token (`tok_bits`; 18 bits with `head_bits=9`, the planner's "
                             "sub-id split), 24 bits with the softer entropy temperature, and at the default's 2,000 steps 24 and "
@@ -1009,8 +1013,8 @@ def last_stage_lr():
     return out
 
 
-LR1E3_RUNS = ("lr1e3_amd25", "lr1e3_s1_amd26", "lr1e3_s2_amd26")   # today's default at seeds 0-2: the pairs' reference
-DEFAULT_RUNS = LR1E3_RUNS + ("ablations_lr1e3_s3_A_full", "ablations_lr1e3_s4_A_full")   # today's default, seeds 0-4
+LR1E3_RUNS = ("lr1e3_amd25", "lr1e3_s1_amd26", "lr1e3_s2_amd26")   # session 27-54's default at seeds 0-2: the pairs' reference
+DEFAULT_RUNS = LR1E3_RUNS + ("ablations_lr1e3_s3_A_full", "ablations_lr1e3_s4_A_full")   # session 27-54's default, seeds 0-4
 LR_PAIRS = (("default_amd24", "lr1e3_amd25"), ("default_s1_amd26", "lr1e3_s1_amd26"), ("default_s2_amd26", "lr1e3_s2_amd26"))
 ET_PAIRS = tuple(zip(LR1E3_RUNS, ("et01_amd27", "et01_s1_amd28", "et01_s2_amd28")))
 TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec_s2_amd53")))
@@ -1024,12 +1028,12 @@ LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.
             "the default of their day; since session 27 (this table's third pair) the default is 1e-3, so at later "
             "commits their commands need `--lr 2e-3`.")
 REG_PAIRS = tuple(zip(LR1E3_RUNS, [f"regsem_s{s}" for s in range(3)]))
-REG_SEEDS = ("Today's default (the lr1e3 runs of the LR table above) against `--sem_region_weight 1`, seed for seed on the AMD: "
+REG_SEEDS = ("Session 27-54's default (the lr1e3 runs of the LR table above) against `--sem_region_weight 1`, seed for seed on the AMD: "
              "`python evlp.py --name regsem_sS --seed S --sem_region_weight 1` for S = 0, 1, 2 (session 32), each with its "
              "partner's tokenizer copied into its run directory (the same config and seed; the demos collected again, "
              "bit for bit the partner's plus the objects' names and centres). Only the semantic encoder, and through it "
              "the planner's frozen features, differs. Stage seconds are not a measurement (another job was paused beside them).")
-ET_SEEDS = ("Today's default (the lr1e3 runs of the section above) against `--entropy_temp 0.1`, seed for seed on the AMD: "
+ET_SEEDS = ("Session 27-54's default (the lr1e3 runs of the section above) against `--entropy_temp 0.1`, seed for seed on the AMD: "
             "`python evlp.py --name et01_sS_amd28 --seed S --entropy_temp 0.1` for S = 1, 2 (session 28, on its partner's "
             "demos and semantic encoder, copied: neither depends on the tokenizer) and et01_amd27 at seed 0 (section above). "
             "Each trains its own tokenizer, and through it the spatial encoder's start and the planner's image targets "
@@ -1037,7 +1041,7 @@ ET_SEEDS = ("Today's default (the lr1e3 runs of the section above) against `--en
 
 
 PGEN_PAIRS = tuple(zip(LR1E3_RUNS, [f"pgen_s{s}" for s in range(3)]))
-PGEN_SEEDS = ("Not in the paper. Today's default (the lr1e3 runs of the LR table above, whose every stage and SR "
+PGEN_SEEDS = ("Not in the paper. Session 27-54's default (the lr1e3 runs of the LR table above, whose every stage and SR "
               "ablations_lr1e3_s<seed>_A_full repeats) against `--policy_goal generated`, seed for seed: `python evlp.py "
               "--name pgen_sS --seed S --policy_goal generated` for S = 0, 1, 2 (session 41), each started from "
               "ablations_lr1e3_sS_A_full's demos, tokenizer, semantic encoder and planner stages (copied into its run "
@@ -1105,7 +1109,7 @@ def policy_variants():
         return []
     return ["### The low-level policy's variants on the same planners (`results/pipeline_{lr1e3_*,pgen_s*,pmix_s*,"
             "pmix3x_s*}.json`, `results/language_policy.json`)",
-            "Not in the paper beyond the first row. Today's default planners at seeds 0-2 (the lr1e3 runs, whose stages "
+            "Not in the paper beyond the first row. Session 27-54's default planners at seeds 0-2 (the lr1e3 runs, whose stages "
             "ablations_lr1e3_sS_A_full repeats and the other rows copy), each with its own multimodal policy: App. E's "
             "(true next frames, 1,200 steps), the same trained 3x as long (`python evlp.py language_policy`, "
             "evlp_policy_x3), on its planner's subgoals (`--policy_goal generated`), on a coin per row between the two "
@@ -1175,7 +1179,7 @@ STEP_ERRORS_PGEN = (
     "disagree with their labels, the policy leaves the table alone more often where it is unsure.")
 
 
-FIVE_SEEDS = ("Session 43 added seeds 3 and 4 to the ablation table's A_full (today's default) and F_wo_rl (its SFT-only "
+FIVE_SEEDS = ("Session 43 added seeds 3 and 4 to the ablation table's A_full (session 27-54's default) and F_wo_rl (its SFT-only "
               "control, Eq. 5 without the RL term): `python evlp.py ablations_lr1e3 --seeds 3,4 --systems A_full,F_wo_rl "
               "--out results/ablations_lr1e3_s34.json`, both trained from scratch (F_wo_rl from A_full's stages up to SFT and "
               "its policy, as at seeds 0-2), then `python evlp.py --name ablations_lr1e3_sS_A_full --seed S`, which loads the "
@@ -1186,7 +1190,7 @@ FIVE_SEEDS = ("Session 43 added seeds 3 and 4 to the ablation table's A_full (to
 
 
 def ablation_runs_lr1e3():
-    """The ablation table's runs at today's default, seeds 0-2 and 3-4 in one dict ("system/seedS" -> row), or None."""
+    """The ablation table's runs at session 27-54's default, seeds 0-2 and 3-4 in one dict ("system/seedS" -> row), or None."""
     tables = [load("ablations_lr1e3.json"), load("ablations_lr1e3_s34.json")]
     return None if None in tables else {k: v for t in tables for k, v in t["runs"].items()}
 
@@ -1197,7 +1201,7 @@ def mean_std_se(xs, sign=""):
 
 
 def five_seeds():
-    """Today's default (EVLP RSFT) and its SFT-only control at seeds 0-4, seed for seed."""
+    """Session 27-54's default (EVLP RSFT) and its SFT-only control at seeds 0-4, seed for seed."""
     runs = ablation_runs_lr1e3()
     if runs is None:
         return []
@@ -1234,7 +1238,7 @@ def five_seeds():
 ABLATIONS_FIVE = ("Session 44 added seeds 3 and 4 of the FDM and IDM ablations (`python evlp.py ablations_lr1e3 --seeds 3,4 "
                   "--systems E_wo_fdm --out results/ablations_lr1e3_s34.json`, then the same with D_wo_idm), each from its "
                   "seed's A_full demos, tokenizer, semantic encoder and policy, with its own pretraining, SFT and RSFT, as at "
-                  "seeds 0-2 (`results/ablations_lr1e3.json`). Each ablation against A_full (today's default, the five-seed "
+                  "seeds 0-2 (`results/ablations_lr1e3.json`). Each ablation against A_full (session 27-54's default, the five-seed "
                   "section above) seed for seed: SR, the paired difference, the words alone (oracle actor) and the closed-loop "
                   "subgoals' PSNR. Reading: without the FDM the words are the full model's and the imagined subgoals are "
                   "worse, and SR falls at every seed; without the IDM the words are a little worse and the subgoals a "
@@ -1288,7 +1292,7 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
 
 
 def table1_runs_lr1e3():
-    """Table 1's runs at today's default, seeds 0-4 ("system/seedS" -> row): seeds 0-2 and the other systems' seeds 3-4
+    """Table 1's runs at session 27-54's default, seeds 0-4 ("system/seedS" -> row): seeds 0-2 and the other systems' seeds 3-4
     from the two table-1 files, EVLP RSFT / SFT at seeds 3-4 from the ablation file (A_full / F_wo_rl), or None."""
     t0, t34, abl = load("table1_lr1e3.json"), load("table1_lr1e3_s34.json"), load("ablations_lr1e3_s34.json")
     if None in (t0, t34, abl):
@@ -1300,7 +1304,7 @@ def table1_runs_lr1e3():
 
 
 def table1_five_seeds():
-    """Table 1 at today's default over every seed each system has (up to five), paired with EVLP RSFT."""
+    """Table 1 at session 27-54's default over every seed each system has (up to five), paired with EVLP RSFT."""
     runs = table1_runs_lr1e3()
     if runs is None:
         return []
@@ -1416,7 +1420,7 @@ def retry(r, name="retry.json", title="Stuck on a step that moves nothing, and a
 
 
 STEP_ERRORS_READING = (
-    "Reading (EVLP RSFT at today's default, seeds 0-2). The words are the larger cause: of the failed episodes' steps "
+    "Reading (EVLP RSFT at session 27-54's default, seeds 0-2). The words are the larger cause: of the failed episodes' steps "
     "that did not raise progress, the words would have in only 0.21 +- 0.02 (matching 0.52, sort 0.37, stacking 0.28, "
     "the letter families 0.03-0.09). In the letter families 86-94% of those steps' words name a tile that is not on "
     "the table (the letter is written, not read: 'Letters: read, or memorized?'); the policy, following the subgoal "
@@ -1593,7 +1597,7 @@ def bench(r, name="bench.json", title="Sampling efficiency and throughput", intr
 
 
 def cpu_kinds():
-    """Today's default at seed 0 on the AVX2 and the AVX-512 AMD hosts, and with bfloat16 autocast on the latter."""
+    """Session 27-54's default at seed 0 on the AVX2 and the AVX-512 AMD hosts, and with bfloat16 autocast on the latter."""
     runs = [(label, load(name)) for name, label in CPU_KINDS]
     if not all(r for _, r in runs):
         return []
@@ -1623,7 +1627,7 @@ def cpu_kinds():
 AMP_SEEDS = (("default_amd47", "float32", 0), ("default_s1_amd48", "float32", 1), ("default_s2_amd48", "float32", 2),
              ("default_amp_amd47", "`--amp true`", 0), ("default_amp_s1_amd48", "`--amp true`", 1),
              ("default_amp_s2_amd48", "`--amp true`", 2))   # all on the AVX-512 AMD
-AMP_SEEDS_INTRO = ("Session 48, on the same AVX-512 AMD host as session 47, trained today's default with `--amp true` at seeds "
+AMP_SEEDS_INTRO = ("Session 48, on the same AVX-512 AMD host as session 47, trained session 27-54's default with `--amp true` at seeds "
                    "1 and 2 (`python evlp.py --name default_amp_sS_amd48 --amp true --seed S`) and without it at seed 1 "
                    "(`python evlp.py --name default_s1_amd48 --seed 1`); session 49 added float32 at seed 2 (`python evlp.py "
                    "--name default_s2_amd48 --seed 2`, while the VM ran slow: its tokenizer stage took 534 s, the seed-1 "
@@ -1638,7 +1642,7 @@ VERIFY_INTRO = ("The one-pass head gives K subgoal images for the price of one, 
                 "scored without the true next frame by the run's own IDM (Eq. 1: log P(words | x_t, candidate), `idm`), "
                 "by the IDM of the same run's weights after pretraining, before SFT (`idm_pretrain`), or by the candidates' "
                 "consensus: each one's mean dynamic reward against the other K - 1 as the reference (minimum Bayes risk, "
-                "`consensus`). Session 49, the six AVX-512 runs of today's default (float32 and `--amp true`, seeds 0-2); "
+                "`consensus`). Session 49, the six AVX-512 runs of session 27-54's default (float32 and `--amp true`, seeds 0-2); "
                 "temperatures were compared on the held-out demo transitions only, the test episodes ran at the one chosen. "
                 "Session 50 added the `sftidm_*` rows: runs whose SFT and RSFT kept the IDM loss (next section), held "
                 "out at temperature 0.5 only.")
@@ -1678,7 +1682,7 @@ STEP_ERRORS_AMD48 = (
 
 
 def amp_seeds():
-    """Today's default with and without bfloat16 autocast over seeds on the AVX-512 AMD host, with the oracle actor."""
+    """Session 27-54's default with and without bfloat16 autocast over seeds on the AVX-512 AMD host, with the oracle actor."""
     oracle = (load("oracle_actor_amd48.json") or {}).get("runs", {})
     runs = [(name, label, seed, load(f"pipeline_{name}.json")) for name, label, seed in AMP_SEEDS]
     if not all(r for *_, r in runs) or not all(n in oracle for n, *_ in AMP_SEEDS):
@@ -1740,9 +1744,9 @@ def verify_subgoals(r, name="verify_subgoals.json"):
                                f"{f(h['sample_mean']['reward'])} ({f(h['sample_mean']['psnr'], 2)})",
                                *(f"{f(h[s]['reward'])} ({f(h[s]['psnr'], 2)}, {f(h[s]['keeps_argmax'], 2)})" for s in scorers),
                                f"{f(h['best_of_k_by_true_reward']['reward'])} ({f(h['best_of_k_by_true_reward']['psnr'], 2)})"))
-    default = [n for n, *_ in AMP_SEEDS if n in runs]   # today's default; the other runs (e.g. sftidm_*) apart
+    default = [n for n, *_ in AMP_SEEDS if n in runs]   # session 27-54's default; the other runs (e.g. sftidm_*) apart
     for k in keys:
-        for label, names in (("runs of today's default", default),
+        for label, names in (("runs of session 27-54's default", default),
                              ("runs with the IDM kept through SFT (`sftidm_*`)", [n for n in runs if n not in default])):
             gain = {s: [runs[n][k][s]["reward"] - runs[n][k]["argmax"]["reward"] for n in names if k in runs[n]]
                     for s in scorers}
@@ -1829,13 +1833,13 @@ VERIFY_WORDS_INTRO = ("The greedy words are the planner's weakest part, and samp
                       "log P(words | x_t, imagined image) with the run's final weights (`idm`) or its weights after "
                       "pretraining (`idm_pretrain`); consensus of its imagined image with the other candidates' (each one's "
                       "mean dynamic reward against the others, `consensus`); IDM + likelihood. 256 held-out demo transitions "
-                      "over all 20 tasks, exact match with the demo's words. Session 50: the six AVX-512 runs of today's default "
+                      "over all 20 tasks, exact match with the demo's words. Session 50: the six AVX-512 runs of session 27-54's default "
                       "(float32 and `--amp true`, seeds 0-2) and the `sftidm_*` runs of the previous section. Session 51 added "
                       "`default_amd51` and its policy variants (the next section) on the AMD EPYC @ 2445 MHz; the machine "
                       "line names the latest invocation's host (no timing is read here).")
 VERIFY_WORDS_READING = (
     "Reading: among the greedy words and 7 samples the demo's words are there in 0.512-0.551 of the held-out transitions "
-    "against the greedy words' 0.324-0.367 (the six runs of today's default), on the letter families 0.15-0.30 against "
+    "against the greedy words' 0.324-0.367 (the six runs of session 27-54's default), on the letter families 0.15-0.30 against "
     "0.00-0.13: a perfect scorer would gain 0.17-0.23. None of these finds it. The planner's likelihood keeps the greedy "
     "words in 0.97-0.99 of the rows (+0.005 +- 0.003). The IDM on each candidate's imagined subgoal picks worse words at "
     "every run (-0.087 +- 0.016; with the pretraining weights -0.111 +- 0.018), and so does the IDM that SFT kept "
@@ -1857,7 +1861,7 @@ def verify_words(r, name="verify_words.json"):
            header("run", "K", "greedy", "a sample", *(f"{s} (keeps)" for s in WORDS_SCORERS), "best of K")]
     keys = sorted({k for v in runs.values() for k in v if k.startswith("heldout_")})
     default = [n for n, *_ in AMP_SEEDS if n in runs]
-    runs = {n: runs[n] for n in sorted(runs, key=lambda n: n not in default)}   # today's default first
+    runs = {n: runs[n] for n in sorted(runs, key=lambda n: n not in default)}   # session 27-54's default first
     for run, v in runs.items():
         for k in keys:
             if k in v:
@@ -1887,7 +1891,7 @@ POLICY_WORDS_INTRO = (
     "paper) adds an absent output to the pick, trained on that share of each batch with one word of the object's name "
     "changed (`evlp.swap_object_word`: colour, letter or size; the target is the object so named, or absent). Its detector "
     "on the held-out words: the demo's words found present, and swapped words naming nothing on the table found absent. "
-    "Every run is today's default at seed 0 with only the policy retrained: its demos, tokenizer, semantic encoder and "
+    "Every run is session 27-54's default at seed 0 with only the policy retrained: its demos, tokenizer, semantic encoder and "
     "planner files copied from `default_amd51` (`python evlp.py --name default_amd51`) into the run dir, then `python "
     "evlp.py --name <run> --policy_steps N [--policy_absent q]`.")
 POLICY_WORDS_READING = (
@@ -1991,15 +1995,16 @@ def targets():
     n_ar = {int(n): v["ar_s"] / v["onepass_s"] for n, v in b["scaling_n"].items()}
     growing = all(n_ar[a] < n_ar[c] for a, c in zip(sorted(n_ar), sorted(n_ar)[1:]))
     quick, loc, intel = load("pipeline_quick.json"), load("pipeline_loc6_amd25.json"), load("pipeline_default_intel.json")
+    old = load("pipeline_default_amd28.json")   # session 27-54's default at seed 0: the main job of sessions 28-54
     again = load("pipeline_default_amd31.json")   # the same config and seed from scratch in session 31, another AMD host
     amd47, amp47, bench47 = (load(f"{n}_amd47.json") for n in ("pipeline_default", "pipeline_default_amp", "bench_default"))
-    avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # today's default there, by seed
+    avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
     fp32_512 = [r["eval"] for label, _, r in avx512 if r and label == "float32"]
     amp_sr = [r["eval"] for label, _, r in avx512 if r and label != "float32"]
-    same = again is not None and again["stages"] == st and again["eval"] == ev
-    today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # today's default config at seeds 0, 1, 2
+    same = again is not None and old is not None and again["stages"] == old["stages"] and again["eval"] == old["eval"]
+    today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # session 27-54's default config at seeds 0, 1, 2
     today = today if all(today) else []
     new = [r["eval"]["sr_mean"] for r in today]
     low = min((statistics.mean(r["eval"]["sr_family"][x] for r in today) for x in FAMILIES), default=0)   # seed-mean
@@ -2007,15 +2012,18 @@ def targets():
     five = [r["eval"]["sr_mean"] for r in runs5] if all(runs5) else []
     low5 = min((statistics.mean(r["eval"]["sr_family"][x] for r in runs5) for x in FAMILIES), default=0) if five else 0
     lp = loc["stages"]["planner_pretrain"] if loc else None
-    sft5200 = [load(f"pipeline_{n}.json") for _, n in SFT5200_PAIRS]
+    sft5200 = [p, *(load(f"pipeline_{n}.json") for _, n in SFT5200_PAIRS[1:])]   # today's default at seeds 0-2
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
-        *([("... the same run repeated from scratch in session 31 (`python evlp.py --name default_amd31`"
+        *([("... session 27-54's default (`--tok_batch 64 --sft_steps 3600`), the main job of sessions 28-54 (`python evlp.py` "
+            "in session 28)", "<= 1200 s", f"{old['seconds']['total']:.0f} s", ok(old["seconds"]["total"] <= 1200),
+            "pipeline_default_amd28.json")] if old else []),
+        *([("... that run repeated from scratch in session 31 (`python evlp.py --name default_amd31`"
             + (", every measurement bit-identical" if same else "") + ")", "<= 1200 s", f"{again['seconds']['total']:.0f} s",
             ok(again["seconds"]["total"] <= 1200), "pipeline_default_amd31.json")] if again else []),
         *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
             ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
-        *([(f"... on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
+        *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
             f"{amp47['seconds']['total']:.0f} s", ok(amp47["seconds"]["total"] <= 1200), "pipeline_default_amp_amd47.json")]
@@ -2031,19 +2039,19 @@ def targets():
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
          f"{ev['sr_mean']:.3f} (lowest family {min(ev['sr_family'].values()):.2f})",
          ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
-        *([("... today's default, three seeds on the AMD (table 1's EVLP RSFT rows, `python evlp.py table1_lr1e3`)", "(same)", f"{statistics.mean(new):.3f} +- "
-            f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
-            "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
-        *([("... today's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
-            "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
-            ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
-        *([("... with the quarter tokenizer batch's time given to SFT (`--tok_batch 16 --sft_steps 5200`, session 54: the "
-            "default's cost, not the default), seeds 0-2 on the AMD", "(same)",
+        *([("... today's default, three seeds on the AMD (the main job; `python evlp.py --name tokb16_sft5200_sS_amd54 "
+            "--seed S --tok_batch 16 --sft_steps 5200` for S = 1, 2, session 54)", "(same)",
             f"{pm([r['eval']['sr_mean'] for r in sft5200])} (lowest family "
             f"{min(statistics.mean(r['eval']['sr_family'][x] for r in sft5200) for x in FAMILIES):.2f})",
-            ok(min(r["eval"]["sr_mean"] for r in sft5200) >= 0.9), "pipeline_tokb16_sft5200_{amd54,s1_amd54,s2_amd54}.json")]
+            ok(min(r["eval"]["sr_mean"] for r in sft5200) >= 0.9), "pipeline_{default,tokb16_sft5200_s1_amd54,tokb16_sft5200_s2_amd54}.json")]
           if all(sft5200) else []),
-        *([(f"... today's default at seeds 0-2 on the AVX-512 AMD host, sessions 47-49 (`{amd47['command']}`, "
+        *([("... session 27-54's default, three seeds on the AMD (table 1's EVLP RSFT rows, `python evlp.py table1_lr1e3`)", "(same)", f"{statistics.mean(new):.3f} +- "
+            f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
+            "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
+        *([("... session 27-54's default, five seeds on the AMD (seeds 3-4 added in session 43, RSFT vs SFT at five seeds below)",
+            "(same)", f"{statistics.mean(five):.3f} +- {statistics.pstdev(five):.3f} (lowest family {low5:.2f})",
+            ok(statistics.mean(five) >= 0.9 and low5 >= 0.8), "pipeline_{" + ",".join(DEFAULT_RUNS) + "}.json")] if five else []),
+        *([(f"... session 27-54's default at seeds 0-2 on the AVX-512 AMD host, sessions 47-49 (`{amd47['command']}`, "
             "`python evlp.py --name default_sS_amd48 --seed S`: other kernels, other runs)", "(same)",
             f"{pm([e['sr_mean'] for e in fp32_512])} (lowest family {min(min(e['sr_family'].values()) for e in fp32_512):.2f})",
             ok(min(e["sr_mean"] for e in fp32_512) >= 0.9), "pipeline_default_{amd47,s1_amd48,s2_amd48}.json")]

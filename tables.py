@@ -78,7 +78,7 @@ for table in ("table1", "ablations", "dagger", "budget", "vision"):   # trained 
     TABLES[table] = {system: {**BATCH24, **o} for system, o in TABLES[table].items()}   # their overrides are on BATCH24
 for table in TABLES:   # every table trained before the semantic warmup became 10% (session 23) and the planner's
     TABLES[table] = {system: {"sem_warmup": 0.03, "lr": 2e-3, **o} for system, o in TABLES[table].items()}   # LR 1e-3 (27)
-for table in ("table1", "ablations"):   # tables 1 and 3 at today's default: the b12 tables without the two pins
+for table in ("table1", "ablations"):   # tables 1 and 3 at session 27-54's default: the b12 tables without the two pins
     TABLES[f"{table}_lr1e3"] = {system: {k: v for k, v in o.items() if k not in ("sem_warmup", "lr")}
                                 for system, o in TABLES[f"{table}_b12"].items()}
 TABLES["language_policy"] = {  # not in the paper: table 1's systems (first the language planner) with their policies trained 3x as long
@@ -88,7 +88,10 @@ TABLES["language_policy"] = {  # not in the paper: table 1's systems (first the 
     "visual_policy_x3": {**TABLES["table1_lr1e3"]["visual_planner"], "policy_steps": 3600},   # ... the image-goal one
     "end_to_end_x3": {**TABLES["table1_lr1e3"]["end_to_end"], "policy_steps": 3600},   # ... and the end-to-end CLIPort
 }
-AT_DEFAULT = ("table1_lr1e3", "ablations_lr1e3", "language_policy")   # the tables trained at today's default config
+DEFAULT_27_54 = dict(tok_batch=64, sft_steps=3600)   # session 27-54's default: today's with the tokenizer's full batch
+for table in TABLES:   # every table was trained before session 55 gave the quarter batch's time to SFT (sft_steps is
+    TABLES[table] = {system: {**DEFAULT_27_54, **o} for system, o in TABLES[table].items()}   # pinned by BATCH12 / 24)
+AT_LR1E3 = ("table1_lr1e3", "ablations_lr1e3", "language_policy")   # the tables trained at session 27-54's default config
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),

@@ -517,7 +517,7 @@ def test_tokenizer_trains_on_tok_batch_frames_per_step_and_a_resumed_run_checks_
     monkeypatch.setattr(evlp, "reconstruction_loss", lambda recon, x, cfg: seen.append(len(x)) or real(recon, x, cfg))
     evlp.train_tokenizer(tiny_cfg(tok_steps=3, tok_batch=5), D, D)
     assert seen == [5, 5, 5]
-    assert "tok_batch" in evlp.train_fields("tokenizer") and evlp.Config().tok_batch == 64   # TRAIN_FIELDS: load_ckpt refuses
+    assert "tok_batch" in evlp.train_fields("tokenizer") and evlp.Config().tok_batch == 16   # TRAIN_FIELDS: load_ckpt refuses
     with pytest.raises(ValueError, match="tok_batch must be >= 1"):
         evlp.Config(tok_batch=0)
 
@@ -1644,9 +1644,13 @@ def test_compressibility_trains_both_jpeg_rewards_from_the_sft_checkpoint_reuses
         tables.compressibility(evlp.replace(cfg, name="default"), seeds=(1,), out_path=out)
 
 
-def test_the_default_is_batch12s_schedule_and_the_tables_trained_before_it_keep_batch24s():
+def test_the_default_is_batch12s_schedule_with_more_sft_and_the_tables_trained_before_keep_theirs():
     default = evlp.asdict(evlp.Config())
-    assert all(default[k] == v for k, v in tables.BATCH12.items())
+    assert all(default[k] == v for k, v in {**tables.BATCH12, "sft_steps": 5200}.items()) and default["tok_batch"] == 16
+    del default["tok_batch"]   # a metrics.json written before session 53 has no tok_batch: its tokenizer trained on 64
+    assert evlp.config_from_dict(default).tok_batch == 64
+    for table, systems in tables.TABLES.items():   # all trained before session 55: their stored runs must still match
+        assert all(evlp.replace(evlp.Config(), **o).tok_batch == 64 for o in systems.values()), table
     for table in ("table1", "ablations", "dagger", "budget", "vision"):   # their stored runs must still match by config
         for system, o in tables.TABLES[table].items():
             cfg = evlp.asdict(evlp.replace(evlp.Config(), **o))
@@ -1664,9 +1668,10 @@ def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_traine
     for table, systems in tables.TABLES.items():
         for system, o in systems.items():
             cfg = evlp.replace(evlp.Config(), **o)
-            if table in tables.AT_DEFAULT:   # trained at today's default (tables 1 and 3: their reference system IS it)
+            if table in tables.AT_LR1E3:   # trained at session 27-54's default (tables 1 and 3: their reference IS it)
                 assert cfg.sem_warmup == 0.1 and cfg.lr == 1e-3, (table, system)
-                assert table == "language_policy" or evlp.replace(evlp.Config(), **next(iter(systems.values()))) == evlp.Config()
+                ref = evlp.replace(evlp.Config(), **next(iter(systems.values())))
+                assert table == "language_policy" or ref == evlp.replace(evlp.Config(), **tables.DEFAULT_27_54)
             else:
                 assert cfg.sem_warmup == 0.03, (table, system)
 
