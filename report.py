@@ -275,7 +275,8 @@ TOKB16_SEEDS = ("Session 27-54's default (the lr1e3 runs of the LR table) agains
                 "64 frames: 441 s in default_amd51), the pipeline 1,692 s. The batch screen's single initialization hid "
                 "this spread: at three seeds the quarter batch is a -0.02 SR trade for ~300 s, not a free one, and the "
                 "default stayed at 64 in session 53; spent on SFT steps instead, those ~300 s win more than that back (the sections below). ")
-PIPELINE_SFT5200 = ("Session 27-54's default with `--tok_batch 16 --sft_steps 5200` (not in the paper; session 54): the ~300 s the quarter "
+PIPELINE_SFT5200 = ("Session 27-54's default with `--tok_batch 16 --sft_steps 5200` (not in the paper; session 54; the "
+                    "default since session 55, whose main job in the README repeats this run bit for bit): the ~300 s the quarter "
                     "tokenizer batch saves (the sections above) given to SFT, whose steps cost ~0.185 s each in default_amd51 "
                     "(667 s for 3,600): 1,600 more. Seed 0, on the AMD EPYC @ 2445 MHz, from tokb16_amd53's demos, tokenizer, "
                     "semantic encoder and pretrained planner (copied into the run directory: the stage seconds below start at "
