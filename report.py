@@ -1022,6 +1022,19 @@ TOKDEC_PAIRS = tuple(zip(LR1E3_RUNS, ("tokdec_amd52", "tokdec_s1_amd53", "tokdec
 TOKB16_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_amd53", "tokb16_s1_amd53", "tokb16_s2_amd54")))
 SFT5200_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_sft5200_amd54", "tokb16_sft5200_s1_amd54", "tokb16_sft5200_s2_amd54")))
 SFTSTEPS_PAIRS = tuple((a, b) for (_, a), (_, b) in zip(TOKB16_PAIRS, SFT5200_PAIRS))   # the same tokenizer, SFT 3,600 vs 5,200
+TODAY_RUNS = ("default", *(b for _, b in SFT5200_PAIRS[1:]), "default_s3_amd55", "default_s4_amd55")   # seeds 0-4
+TODAY_PAIRS = tuple(zip(DEFAULT_RUNS, TODAY_RUNS))
+TODAY_SEEDS = ("Today's default (`tok_batch` 16, 5,200 SFT steps) against session 27-54's (64 frames, 3,600 SFT steps), "
+               "seed for seed on the AMD EPYC @ 2445 MHz: the main job and session 54's tokb16_sft5200 runs at seeds 1 and "
+               "2 (RESULTS.md, \"The quarter batch's time given to SFT\"), and `python evlp.py --name default_sS_amd55 "
+               "--seed S` for S = 3, 4 (session 55, from scratch, one after the other with nothing else running); "
+               "session 27-54's rows are the README's five-seed runs (the LR table's lr1e3 runs and the ablation table's "
+               "A_full at seeds 3 and 4). The three runs from scratch took 1,721 / 1,767 / 1,849 s (seeds 0, 3, 4; seeds 1 "
+               "and 2 reused earlier stages, so their seconds are not the pipeline's). SR is higher at every seed, and so "
+               "are the closed-loop subgoals (23.04-23.25 dB against 22.52-22.94) and exact words (0.207-0.265 against "
+               "0.176-0.232); by family stacking gains at every seed (0.52 against 0.39 in the mean), the letter "
+               "families stay at 0.01-0.11. The tokenizer is not what moved: at 16 frames it is below 64's at seeds "
+               "1, 2 and 4 (27.17 against 28.07 dB at seed 4) and SR still gains there. ")
 LR_SEEDS = ("`python evlp.py --name default_sS_amd26 --seed S` and `python evlp.py --name lr1e3_sS_amd26 --seed S --lr 1e-3` "
             "for S = 1, 2 (each 1e-3 run on its 2e-3 partner's demos, tokenizer and semantic encoder, copied into its run "
             "directory, as lr1e3_amd25 used default_amd24's at seed 0), all on the AMD EPYC. Those runs' "
@@ -1541,17 +1554,26 @@ PROFILE_FLOPS_READING = (
     "FLOP counts do not.")
 
 
-def profile_flops(r, name="profile_flops.json"):
+PROFILE_FLOPS_TODAY = ("Today's default (session 55), the same count on the main job's weights: the tokenizer's step "
+                       "is a quarter of 64 frames' (4.2 against 16.9 GFLOP) and SFT takes 1,600 more steps, 134.7 TFLOP "
+                       "against session 27-54's 138.3 (the section above), the 2.6% session 54 had computed by hand. "
+                       "The matmul ran faster this hour than in the section above (the VM's speed moves), and so did the "
+                       "steps; by the pipeline's own timers the schedule ran at 82 GFLOP/s (the planner's stages at 71-86), "
+                       "session 31's ~80, and the quarter-batch tokenizer step as efficiently as the full one (72).")
+
+
+def profile_flops(r, name="profile_flops.json", timed="pipeline_default_amd31.json", when="session 31", reading=None):
     """Per-stage FLOPs of a training step (experiments/profile_steps.py --only flops) against its time, here and by
-    the pipeline's own stage timers (pipeline_default_amd31.json, the same config and machine kind)."""
-    fl, timers = r["flops"], (load("pipeline_default_amd31.json") or {}).get("seconds", {})
+    the pipeline's own stage timers (`timed`: a run of the same config on the same machine kind, in `when`)."""
+    fl, p = r["flops"], load(timed) or {}
+    timers = p.get("seconds", {})
     out = [f"### What a training step computes: `{r['command']}` (`results/{name}`)",
            f"Measured on {machine(r)}, on runs/{r.get('run', '-')}'s weights and demos (the RSFT reward's cost depends on "
            "the images it scores). FLOPs counted by `torch.utils.flop_counter` over one training step (forward + "
            "backward), the CPU flash-attention kernel given the library's attention formulas; a 1024 x 1024 float32 "
            f"matmul runs at {fl['matmul_1024_gflops_per_s']:.0f} GFLOP/s on the same two threads (the best of 5 "
-           "rounds). The last two columns divide each stage's FLOPs by its seconds in `python evlp.py --name "
-           "default_amd31` (session 31, the same config; the timer includes the stage's held-out measurement).", "",
+           f"rounds). The last two columns divide each stage's FLOPs by its seconds in `{p.get('command')}` ({when}, "
+           "the same config; the timer includes the stage's held-out measurement).", "",
            header("stage", "batch", "GFLOP / step", "steps", "stage TFLOP", "s / step", "GFLOP/s",
                   "s / step (pipeline)", "GFLOP/s (pipeline)")]
     for stage, v in fl["stages"].items():
@@ -1562,7 +1584,8 @@ def profile_flops(r, name="profile_flops.json"):
     total = sum(timers.get(k, 0) for k in fl["stages"])
     out += ["", f"The schedule: {fl['schedule_gflop'] / 1000:.1f} TFLOP, {fl['schedule_s_at_matmul_rate']:.0f} s at "
             f"the matmul's rate; the pipeline's stages took {total:.0f} s "
-            f"({fl['schedule_gflop'] / total:.0f} GFLOP/s). " + PROFILE_FLOPS_READING if total else ""]
+            f"({fl['schedule_gflop'] / total:.0f} GFLOP/s). " + (PROFILE_FLOPS_READING if reading is None else reading)
+            if total else ""]
     return out
 
 
@@ -2014,8 +2037,13 @@ def targets():
     low5 = min((statistics.mean(r["eval"]["sr_family"][x] for r in runs5) for x in FAMILIES), default=0) if five else 0
     lp = loc["stages"]["planner_pretrain"] if loc else None
     sft5200 = [p, *(load(f"pipeline_{n}.json") for _, n in SFT5200_PAIRS[1:])]   # today's default at seeds 0-2
+    today5 = [load(f"pipeline_{n}.json") for n in TODAY_RUNS]   # ... and at seeds 0-4
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
+        *([("... today's default at seeds 3 and 4, from scratch in session 55 (`python evlp.py --name default_sS_amd55 --seed S`)",
+            "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in today5[3:]),
+            ok(max(r["seconds"]["total"] for r in today5[3:]) <= 1200), "pipeline_default_s{3,4}_amd55.json")]
+          if all(today5[3:]) else []),
         *([("... session 27-54's default (`--tok_batch 64 --sft_steps 3600`), the main job of sessions 28-54 (`python evlp.py` "
             "in session 28)", "<= 1200 s", f"{old['seconds']['total']:.0f} s", ok(old["seconds"]["total"] <= 1200),
             "pipeline_default_amd28.json")] if old else []),
@@ -2046,6 +2074,11 @@ def targets():
             f"{min(statistics.mean(r['eval']['sr_family'][x] for r in sft5200) for x in FAMILIES):.2f})",
             ok(min(r["eval"]["sr_mean"] for r in sft5200) >= 0.9), "pipeline_{default,tokb16_sft5200_s1_amd54,tokb16_sft5200_s2_amd54}.json")]
           if all(sft5200) else []),
+        *([("... today's default, five seeds on the AMD (seeds 3 and 4: `python evlp.py --name default_sS_amd55 --seed S`, "
+            "session 55; the five-seed section below)", "(same)", f"{pm([r['eval']['sr_mean'] for r in today5])} (lowest "
+            f"family {min(statistics.mean(r['eval']['sr_family'][x] for r in today5) for x in FAMILIES):.2f})",
+            ok(min(r["eval"]["sr_mean"] for r in today5) >= 0.9), "pipeline_{" + ",".join(TODAY_RUNS) + "}.json")]
+          if all(today5) else []),
         *([("... session 27-54's default, three seeds on the AMD (table 1's EVLP RSFT rows, `python evlp.py table1_lr1e3`)", "(same)", f"{statistics.mean(new):.3f} +- "
             f"{statistics.pstdev(new):.3f} (lowest family {low:.2f})", ok(statistics.mean(new) >= 0.9 and low >= 0.8),
             "pipeline_{" + ",".join(b for _, b in LR_PAIRS) + "}.json")] if new else []),
@@ -2115,6 +2148,8 @@ def report():
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
+             paired_seeds("Today's default against session 27-54's", TODAY_PAIRS, "sft_steps", TODAY_SEEDS)
+             if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
@@ -2184,6 +2219,8 @@ def report():
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
                        "bench_default_amd47.json"),
                section(profile_flops, "profile_flops.json"),
+               section(lambda r: profile_flops(r, "profile_flops_amd55.json", "pipeline_default.json", "session 55",
+                                               PROFILE_FLOPS_TODAY), "profile_flops_amd55.json"),
                section(lambda r: bench(r, BENCH_AMD24, "Sampling cost with session 24's default weights (the README's bench in "
                                        "sessions 27-38)", BENCH_AMD), BENCH_AMD24),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
