@@ -1175,7 +1175,7 @@ def save_ckpt(path, modules, cfg, metrics):
     os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
 
 
-BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64}   # a field's value in configs saved before it existed, where its default has moved
+BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64}   # a field's value in configs saved before it existed (its default moved)
 
 
 def config_from_dict(d):
