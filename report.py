@@ -203,7 +203,17 @@ PIPELINE_AMD24 = ("The default config of session 24 (peak LR 2e-3, the default u
                   "were trained by `evlp.pipeline(Config(), until=\"semantic\")` as runs/default and copied into "
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
-BENCH = "bench_ablations_lr1e3_s0_A_full.json"   # the bench the targets and README read: session 27-54's default run's weights
+BENCH = "bench_default_amd55.json"   # the bench the targets and README read: today's main job's weights
+BENCH_TODAY = ("Today's default at seed 0 on the AMD EPYC (AVX2), session 55: the main job's weights (`runs/default` copied "
+               "to `runs/default_amd55`), timed as session 39's bench on session 27-54's weights (RESULTS.md, \"Sampling "
+               "cost with session 27-54's default weights\"): after a warm-up round, each of 5 rounds calls every variant "
+               "once and the best of each is kept, so no ratio compares two different minutes of the VM. The VM ran a fast "
+               "hour (a 1024 x 1024 matmul at 182 GFLOP/s in results/profile_flops_amd55.json 20 minutes before, 134 in "
+               "results/profile_flops.json): every time here is below session 39's, AR's more than the one-pass path's, so AR / "
+               "one-pass is 13.9x against 16.6x there, inside the 13.4-16.6x that two runs of that bench gave minutes "
+               "apart. AR and MaskGIT run on the one-pass weights with their input embedding untrained: a cost reference "
+               "(the cost does not depend on the weights); the N sweep's other group sizes likewise. ")
+BENCH_S0_FILE = "bench_ablations_lr1e3_s0_A_full.json"   # the README's bench in sessions 39-54
 BENCH_S0 = ("Session 27-54's default config at seed 0 on the AMD EPYC (AVX2), session 39: `runs/ablations_lr1e3_s0_A_full`, the "
             "ablation table's A_full, whose every measurement equals session 27-54's main job's (`results/pipeline_default_amd28.json`). Every sampling time in the "
             "file comes from one set of interleaved rounds (after a warm-up round, each of 5 rounds calls every variant "
@@ -2158,7 +2168,7 @@ def report():
              ablations_five_seeds(),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
-             section(lambda r: bench(r, BENCH, intro=BENCH_S0), BENCH)]
+             section(lambda r: bench(r, BENCH, intro=BENCH_TODAY), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
                        "pipeline_default_intel.json"),
                section(lambda r: table1(r, "table1_b12.json", "Table 1 analog at the planner's peak LR 2e-3", TABLE1_B12),
@@ -2221,6 +2231,8 @@ def report():
                section(profile_flops, "profile_flops.json"),
                section(lambda r: profile_flops(r, "profile_flops_amd55.json", "pipeline_default.json", "session 55",
                                                PROFILE_FLOPS_TODAY), "profile_flops_amd55.json"),
+               section(lambda r: bench(r, BENCH_S0_FILE, "Sampling cost with session 27-54's default weights (the README's bench "
+                                       "in sessions 39-54)", BENCH_S0), BENCH_S0_FILE),
                section(lambda r: bench(r, BENCH_AMD24, "Sampling cost with session 24's default weights (the README's bench in "
                                        "sessions 27-38)", BENCH_AMD), BENCH_AMD24),
                section(lambda r: bench(r, "bench.json", "Sampling cost on the Intel machine, timed one after another",
