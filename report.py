@@ -2010,7 +2010,7 @@ def best_tokenizers():
 
 def targets():
     """SPEC section 5 / the issues' targets against the measured values, each with the file it comes from."""
-    p, b = load("pipeline_default.json"), load(BENCH)
+    p, b, bench39 = load("pipeline_default.json"), load(BENCH), load(BENCH_S0_FILE)
     if p is None or b is None:
         return []
     ok = lambda c: "yes" if c else "**no**"
@@ -2134,6 +2134,9 @@ def targets():
         ("8 one-pass samples / 1", "<= 1.3x", f"{b['onepass_8_over_1']:.2f}x", ok(b["onepass_8_over_1"] <= 1.3), BENCH),
         ("AR / one-pass, 8 decoded images, N = 64", ">= 20x", f"{b['ar_over_onepass_8']:.1f}x "
          f"({b['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(b["ar_over_onepass_8"] >= 20), BENCH),
+        *([(f"... session 39's bench on session 27-54's weights, the README's until session 54 (`{bench39['command']}`)",
+            ">= 20x", f"{bench39['ar_over_onepass_8']:.1f}x ({bench39['ar_over_onepass_8_before_decoding']:.1f}x before "
+            "decoding)", ok(bench39["ar_over_onepass_8"] >= 20), BENCH_S0_FILE)] if bench39 else []),
         *([(f"... on the AVX-512 AMD host, session 47 (`{bench47['command']}`)", ">= 20x", f"{bench47['ar_over_onepass_8']:.1f}x "
             f"({bench47['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(bench47["ar_over_onepass_8"] >= 20),
             "bench_default_amd47.json")] if bench47 else []),
