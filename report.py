@@ -1034,6 +1034,16 @@ SFT5200_PAIRS = tuple(zip(LR1E3_RUNS, ("tokb16_sft5200_amd54", "tokb16_sft5200_s
 SFTSTEPS_PAIRS = tuple((a, b) for (_, a), (_, b) in zip(TOKB16_PAIRS, SFT5200_PAIRS))   # the same tokenizer, SFT 3,600 vs 5,200
 TODAY_RUNS = ("default", *(b for _, b in SFT5200_PAIRS[1:]), "default_s3_amd55", "default_s4_amd55")   # seeds 0-4
 TODAY_PAIRS = tuple(zip(DEFAULT_RUNS, TODAY_RUNS))
+TODAY_SFT_PAIRS = tuple((f"default_sft{'' if s == 0 else f'_s{s}'}_amd55", n) for s, n in enumerate(TODAY_RUNS))
+TODAY_SFT = ("Today's default (EVLP RSFT: 5,200 SFT steps, then 400 of RSFT) against its SFT-only control (`--rl false`: "
+             "400 more SFT steps instead, table 3's F), seed for seed on the AMD EPYC @ 2445 MHz, session 55. Each control "
+             "starts from its seed's default run (the five runs of the section above): its demos, tokenizer, semantic "
+             "encoder, pretrained and SFT planner and its policy copied into the run directory, then `python evlp.py "
+             "--name default_sft_sS_amd55 --seed S --rl false` trains the last stage alone (seed 0: "
+             "`default_sft_amd55`), so only that stage differs. Session 27-54's pair at five seeds: +0.001 +- 0.006 "
+             "(\"EVLP RSFT vs SFT at five seeds\" below). With 1,600 more SFT steps before it the RL term is as "
+             "invisible: RSFT is ahead at one seed of five (one tie), its words after the last stage better at three "
+             "(plan exact), its held-out subgoals within 0.08 dB at each. ")
 TODAY_SEEDS = ("Today's default (`tok_batch` 16, 5,200 SFT steps) against session 27-54's (64 frames, 3,600 SFT steps), "
                "seed for seed on the AMD EPYC @ 2445 MHz: the main job and session 54's tokb16_sft5200 runs at seeds 1 and "
                "2 (RESULTS.md, \"The quarter batch's time given to SFT\"), and `python evlp.py --name default_sS_amd55 "
@@ -1366,16 +1376,19 @@ def paired_seeds(title, pairs, field, intro, before=0.0, policy=False):
         return []
     names = [n for p in pairs for n in p[2:]]
     words = {2: "two", 3: "three", 4: "four", 5: "five"}.get(len(pairs), str(len(pairs)))
+    last = lambda st: st.get("planner_rsft") or st["planner_sft_more"]   # an SFT-only run's last stage is more SFT
+    sft_only = any("planner_rsft" not in r["stages"] for p in pairs for r in p[:2])
     out = [f"### {title}, {words} seeds (`results/pipeline_{{{','.join(names)}}}.json`)", intro, "",
-           header("run", "seed", field, "tokenizer PSNR", "plan exact SFT / RSFT", "subgoal PSNR", "LA valid",
+           header("run", "seed", field, "tokenizer PSNR", "plan exact SFT / " + ("last stage" if sft_only else "RSFT"),
+                  "subgoal PSNR", "LA valid",
                   *(["policy pick / place"] if policy else []), "closed-loop SR", *FAMILIES)]
     by_value = {}
     for r in (r for p in pairs for r in p[:2]):
         c, st, ev = {field: before, **r["config"]}, r["stages"], r["eval"]
         by_value.setdefault(c[field], []).append(ev["sr_mean"])
         out.append(row(c["name"], c["seed"], c[field], f(st["tokenizer"]["psnr"], 2),
-                       f"{f(st['planner_sft']['plan_exact'])} / {f(st['planner_rsft']['plan_exact'])}",
-                       f(st["planner_rsft"]["subgoal_psnr"], 2), f(ev["valid"]),
+                       f"{f(st['planner_sft']['plan_exact'])} / {f(last(st)['plan_exact'])}",
+                       f(last(st)["subgoal_psnr"], 2), f(ev["valid"]),
                        *([f"{f(st['policy_multimodal']['pick_acc'])} / {f(st['policy_multimodal']['place_acc'])}"]
                          if policy else []), f(ev["sr_mean"]),
                        *(f(ev["sr_family"][x], 2) for x in FAMILIES)))
@@ -2163,6 +2176,7 @@ def report():
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
              paired_seeds("Today's default against session 27-54's", TODAY_PAIRS, "sft_steps", TODAY_SEEDS)
              if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
+             paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
