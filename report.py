@@ -418,6 +418,11 @@ PRETRAIN_COPYHEAD = (" The same start (runs/default's tokenizer and semantic enc
 PIPELINE_W3 = ("`python evlp.py` at commit c764915 (`git checkout c764915`): session 22's default, whose semantic stage warmed "
                "up over 3% of its steps (10% since session 23), renamed `runs/default_semwarm3`; today's command for it is "
                "`python evlp.py --name default_semwarm3 --sem_warmup 0.03 --lr 2e-3 --tok_batch 64 --sft_steps 3600`. ")
+FIG6_TODAY = ("At today's default (session 55), seeds 0-4. The RSFT and SFT-only rows are the five default runs and their "
+              "SFT-only controls (the section \"RSFT against SFT only at today's default\"), reused whole: the command found "
+              "finished runs with their configs; only the decoded-reference RSFT is trained here. RSFT's held-out reward ends "
+              "above SFT-only's at 3 of 5 seeds (paired +0.006 +- 0.012; session 27-54's: 3 of 5, +0.011 +- 0.035), and "
+              "both end below the SFT checkpoint's reward at 4 of 5: 400 more steps of either do not raise it. ")
 FIG6_LR1E3 = ("At session 27-54's default config (peak LR 1e-3; since session 55 the command needs `--tok_batch 64 --sft_steps 3600` for it), seeds 0-2 (sessions 34-35) and 3-4 (session 43). Each seed's "
               "default run is the ablation table's A_full (`ablations_lr1e3_s<seed>_A_full`, trained again by `python evlp.py "
               "--name ablations_lr1e3_s<seed>_A_full --seed <seed>`: seed 2 in session 34, seeds 0 and 1 in session 35, every "
@@ -2183,6 +2188,7 @@ def report():
              five_seeds(),
              table1_five_seeds(),
              ablations_five_seeds(),
+             section(lambda r: fig6(r, "fig6_amd55.json", FIG6_TODAY), "fig6_amd55.json"),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_TODAY), BENCH)]
