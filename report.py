@@ -2064,8 +2064,8 @@ def targets():
     five = [r["eval"]["sr_mean"] for r in runs5] if all(runs5) else []
     low5 = min((statistics.mean(r["eval"]["sr_family"][x] for r in runs5) for x in FAMILIES), default=0) if five else 0
     lp = loc["stages"]["planner_pretrain"] if loc else None
-    sft5200 = [p, *(load(f"pipeline_{n}.json") for _, n in SFT5200_PAIRS[1:])]   # today's default at seeds 0-2
-    today5 = [load(f"pipeline_{n}.json") for n in TODAY_RUNS]   # ... and at seeds 0-4
+    today5 = [load(f"pipeline_{n}.json") for n in TODAY_RUNS]   # today's default at seeds 0-4 (seed 0: the main job)
+    sft5200 = today5[:3]   # ... and at seeds 0-2, session 54's pairs
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
         *([("... today's default at seeds 3 and 4, from scratch in session 55 (`python evlp.py --name default_sS_amd55 --seed S`)",
