@@ -1580,109 +1580,19 @@ def policy_metrics(pol, V, cfg):
 # ----------------------------------------------------------------------------- closed-loop evaluation (Sec. 3)
 
 
-@torch.no_grad()
-def subgoal_candidates(model, tok, x, instr, act, k, temperature=1.0):
-    """Not in the paper: K candidate subgoal images from ONE pass given the words `act` (B, L): the argmax image and
-    K - 1 samples at `temperature`, decoded. (B, K, 3, S, S); a verifying System executes the best-scored one."""
-    _, logits = model([x], _task(len(x), "<plan>", x.device), instr, shift_right(act))   # (B, N, S, C), as plan() gives
-    ids = onepass_sample(logits / temperature, k)[0]                                 # (B, K, N, S)
-    ids[:, 0] = logits.argmax(-1)                                                    # the greedy image competes too
-    cand = tok.decode(targets_to_ids(ids.flatten(0, 1), model.cfg))                  # (B*K, 3, S, S)
-    return cand.view(len(x), k, *cand.shape[1:])
-
-
-def idm_scores(model, x, cand, act):
-    """Each candidate's log P(act | x_t, candidate) under the model's own IDM (Eq. 1); act (B, L): the same words for
-    every candidate, or (B, K, L): each candidate's own. (B, K)"""
-    B, K = cand.shape[:2]
-    words = act.flatten(0, 1) if act.dim() == 3 else act.repeat_interleave(K, 0)
-    return idm_logprob(model, x.repeat_interleave(K, 0), cand.flatten(0, 1), words).view(B, K)
-
-
-@torch.no_grad()
-def word_candidates(model, x, instr, k):
-    """Not in the paper: K candidate action word sequences per row, (B, K, L): the greedy words and K - 1 samples."""
-    resample = torch.arange(len(x) * k, device=x.device) % k != 0                   # slot 0 of each row stays greedy
-    act, _ = model.plan(x.repeat_interleave(k, 0), instr.repeat_interleave(k, 0), image=False, resample=resample)
-    return act.view(len(x), k, -1)
-
-
-@torch.no_grad()
-def imagined_subgoals(model, tok, x, instr, words):
-    """Each candidate's words (B, K, L) -> its argmax subgoal image (B, K, 3, S, S), decoded, and the planner's own
-    log P(words | x_t, g) (B, K): one teacher-forced pass over the B*K rows."""
-    B, K = words.shape[:2]
-    w = words.flatten(0, 1)                                                         # (B*K, L)
-    logits, img = model([x.repeat_interleave(K, 0)], _task(B * K, "<plan>", x.device), instr.repeat_interleave(K, 0),
-                        shift_right(w))
-    logp = (F.log_softmax(logits.float(), -1).gather(-1, w[..., None]).squeeze(-1) * (w != VOCAB.pad)).sum(1)
-    goal = tok.decode(targets_to_ids(img.argmax(-1), model.cfg))                    # (B*K, 3, S, S)
-    return goal.view(B, K, *goal.shape[1:]), logp.view(B, K)
-
-
-def consensus_scores(x, cand):
-    """Minimum Bayes risk with Algorithm 1 as the utility: each candidate's mean dynamic reward against the other
-    K - 1 candidates as the reference (the move most samples agree on; no true next frame needed). (B, K)"""
-    x_t, gen = to_u8(x), to_u8(cand.flatten(0, 1)).reshape(*cand.shape[:2], *x.shape[2:], 3)
-    K = gen.shape[1]
-    return torch.tensor([[np.mean([dynamic_reward(x_t[r], gen[r, j], gen[r, m]) for m in range(K) if m != j])
-                          for j in range(K)] for r in range(len(x_t))])
-
-
-@torch.no_grad()
-def policy_scores(policy, x, act, goal=None):
-    """Not in the paper: whether the low-level policy can ground each candidate's words (B, K, L) in x_t; it reads the
-    table at full resolution (trained with the absent output it reads colours and sizes, not letters: RESULTS.md,
-    "Does the policy read its words?"). With the absent output (policy_absent > 0): log P(the named object is on the
-    table); without it: the log-probability of its argmax pick plus that of its argmax place given that pick (its
-    confidence). goal (B, K, 3, S, S): each candidate's subgoal image; None: x_t itself, i.e. the words alone (the
-    multimodal policy trains with goal dropout for this). (B, K)"""
-    B, K = act.shape[:2]
-    S = x.shape[-1]
-    x_k = x.repeat_interleave(K, 0)                                                 # (B*K, 3, S, S)
-    g = x_k if goal is None else goal.flatten(0, 1)
-    words = act.flatten(0, 1)
-    pick = F.log_softmax(policy(x_k, g, words, torch.zeros_like(x_k[:, :1])), -1)  # (B*K, S*S [+ 1])
-    if policy.absent is not None:
-        return pick[:, :S * S].logsumexp(-1).view(B, K)
-    best = pick.max(-1)
-    place = F.log_softmax(policy(x_k, g, words, Policy.heatmap(_pixel_to_xy(best.indices, S), S)), -1).max(-1)
-    return (best.values + place.values).view(B, K)
-
-
 class System:
     """A planner (or none) plus an actor; `act` is all the evaluation loop sees of it.
     actor: a Policy, or "oracle" to execute the planner's words with env.ground (planner + oracle actor).
     retry (not in the paper): where the last step moved nothing, the planner samples its plan instead of repeating
     the argmax, which sees the same frame and would give the same plan again. retry_pick (not in the paper): there
-    the learned policy samples its pick from its heatmap instead (with retry too: both). verify = K > 1 (not in the
-    paper; words and images only): the subgoal is the best of K one-pass candidates (`subgoal_candidates`, samples at
-    verify_temperature) by `verify_by`: "idm" (the planner's own IDM, `idm_scores`), "consensus"
-    (`consensus_scores`) or "policy" (`policy_scores` given each image: the learned policy's confidence, or with its
-    absent output P(the words' object is there)), instead of the argmax image. verify_words = K > 1 (not in the paper): the words are the best
-    of K candidates (`word_candidates`: the greedy words and K - 1 samples), each with its imagined argmax subgoal
-    (`imagined_subgoals`), by the same scorers: the IDM's log P(words | x_t, imagined image), the imagined images'
-    consensus, or how surely the policy grounds the words alone in x_t; the chosen candidate's image is the subgoal."""
-    SCORERS = {"idm": lambda self, x, cand, act: idm_scores(self.planner, x, cand, act),
-               "consensus": lambda self, x, cand, act: consensus_scores(x, cand),
-               "policy": lambda self, x, cand, act: policy_scores(self.actor, x, act) if act.dim() == 3
-               else policy_scores(self.actor, x, act[:, None].expand(-1, cand.shape[1], -1), cand)}
+    the learned policy samples its pick from its heatmap instead (with retry too: both). experiments/verifiers.py's
+    VerifyingSystem picks among K candidates instead of the argmax."""
+    samples_each_step = False   # draws random numbers at every step, not only where stuck (seeded per call)
 
     def __init__(self, name, cfg, tok=None, planner=None, actor=None, text=True, image=True, retry=False,
-                 retry_pick=False, verify=0, verify_temperature=1.0, verify_by="idm", verify_words=0):
+                 retry_pick=False):
         self.name, self.cfg, self.tok, self.planner, self.actor = name, cfg, tok, planner, actor
         self.text, self.image, self.retry, self.retry_pick, self.calls = text, image, retry, retry_pick, 0
-        one_pass = planner is not None and not (planner.cfg.ar or planner.cfg.maskgit_steps)
-        if max(verify, verify_words) > 1 and not (text and image and one_pass):
-            raise ValueError("verify needs a one-pass planner that writes words and images")
-        if verify_by not in self.SCORERS:
-            raise ValueError(f"verify_by {verify_by!r}: choose from {', '.join(self.SCORERS)}")
-        if verify_by == "policy" and not (isinstance(actor, Policy) and actor.mode == "multimodal"):
-            raise ValueError("verify_by='policy' needs a learned multimodal policy as the actor")
-        if verify_words > 1 and (verify > 1 or retry):
-            raise ValueError("verify_words picks both the words and the image: not with verify or retry")
-        self.verify, self.verify_temperature, self.verify_by = verify if verify > 1 else 0, verify_temperature, verify_by
-        self.verify_words = verify_words if verify_words > 1 else 0
 
     @classmethod
     def of_run(cls, cfg, tok, planner, policy, **options):
@@ -1696,44 +1606,32 @@ class System:
         texts or None, subgoals (B,S,S,3) or None, pick/place (B, 2) arrays or None (the oracle actor grounds
         the texts itself)."""
         stuck = (self.retry or self.retry_pick) and still is not None and still.any()
-        if not (stuck or self.verify or self.verify_words):
+        if not (stuck or self.samples_each_step):
             return self._act(frames, instructions)
         self.calls += 1
         with torch.random.fork_rng(devices=[]):   # the samples: the same for a rerun, the caller's RNG untouched
             torch.manual_seed(self.cfg.seed * 100003 + self.calls)
             return self._act(frames, instructions, torch.as_tensor(still, device=self.cfg.device) if stuck else None)
 
+    def plan(self, x, instr, resample=None):
+        """The planner's greedy words (B, L) or None, and its subgoal image (B, 3, S, S) or None."""
+        if self.planner is None:
+            return None, None
+        act, ids = self.planner.plan(x, instr, text=self.text, image=self.image, resample=resample if self.retry else None)
+        return act, None if ids is None else self.tok.decode(targets_to_ids(ids[:, 0], self.cfg))
+
     def _act(self, frames, instructions, resample=None):
-        dev = self.cfg.device
-        x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(dev) / 255
-        instr = _encode_texts(instructions, L_INSTR).to(dev)
-        texts = subgoals = act = None
-        goal_img, words = x, instr
-        if self.verify_words:
-            cand_words = word_candidates(self.planner, x, instr, self.verify_words)        # (B, K, L)
-            cand, _ = imagined_subgoals(self.planner, self.tok, x, instr, cand_words)      # (B, K, 3, S, S)
-            best = self.SCORERS[self.verify_by](self, x, cand, cand_words).argmax(1)
-            act, goal_img = cand_words[torch.arange(len(x)), best], cand[torch.arange(len(x)), best]
-            texts, subgoals, words = [VOCAB.decode(a) for a in act.tolist()], to_u8(goal_img), act
-        elif self.planner is not None:
-            act, ids = self.planner.plan(x, instr, k=1, greedy=True, text=self.text, image=self.image and not self.verify,
-                                         resample=resample if self.retry else None)
-            if act is not None:
-                texts = [VOCAB.decode(a) for a in act.tolist()]
-                words = act
-            if ids is not None:
-                goal_img = self.tok.decode(targets_to_ids(ids[:, 0], self.cfg))
-            if self.verify:
-                cand = subgoal_candidates(self.planner, self.tok, x, instr, act, self.verify, self.verify_temperature)
-                goal_img = cand[torch.arange(len(x)), self.SCORERS[self.verify_by](self, x, cand, act).argmax(1)]
-            if ids is not None or self.verify:
-                subgoals = to_u8(goal_img)
+        x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().to(self.cfg.device) / 255
+        instr = _encode_texts(instructions, L_INSTR).to(self.cfg.device)
+        act, goal = self.plan(x, instr, resample)
+        texts = None if act is None else [VOCAB.decode(a) for a in act.tolist()]
+        subgoals = None if goal is None else to_u8(goal)
         if self.actor == "oracle":
             return texts, subgoals, None, None
         if self.actor.mode in ("language", "multimodal") and act is None:
             raise ValueError(f"{self.actor.mode} policy needs a planner that writes actions")
-        pick, place = self.actor.act(x, goal_img, words if self.actor.mode != "instruction" else instr,
-                                     resample if self.retry_pick else None)
+        words = instr if act is None or self.actor.mode == "instruction" else act
+        pick, place = self.actor.act(x, x if goal is None else goal, words, resample if self.retry_pick else None)
         return texts, subgoals, pick.cpu().numpy(), place.cpu().numpy()
 
 

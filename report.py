@@ -1690,7 +1690,7 @@ AMP_SEEDS_INTRO = ("Session 48, on the same AVX-512 AMD host as session 47, trai
                    "section below). `no-op`: the share of the failed episodes' steps that moved nothing.")
 
 VERIFY_INTRO = ("The one-pass head gives K subgoal images for the price of one, and closed loop executes only the argmax "
-                "image. Given the words, the argmax image and K - 1 samples at a temperature compete (`evlp.subgoal_candidates`), "
+                "image. Given the words, the argmax image and K - 1 samples at a temperature compete (`verifiers.subgoal_candidates` in experiments/verifiers.py), "
                 "scored without the true next frame by the run's own IDM (Eq. 1: log P(words | x_t, candidate), `idm`), "
                 "by the IDM of the same run's weights after pretraining, before SFT (`idm_pretrain`), or by the candidates' "
                 "consensus: each one's mean dynamic reward against the other K - 1 as the reference (minimum Bayes risk, "
@@ -1715,7 +1715,7 @@ VERIFY_READING = (
     "steps (exact in 0.151-0.198 of them, the step-class sections), and a better image of a wrong step cannot help; "
     "whether the policy already finds in the argmax image what the consensus pick adds, where the words are right, "
     "was not measured. Scoring the 8 candidates pairwise took ~7-8 minutes per run's evaluation (its progress bars) "
-    "against the pipeline's 71-109 s eval stage. The pipeline and the tables keep the argmax image (`System(verify=0)`).")
+    "against the pipeline's 71-109 s eval stage. The pipeline and the tables keep the argmax image (`evlp.System`; `verifiers.VerifyingSystem` picks among the K).")
 
 AMD48_GROUPS = [(label, [n for n, l, _ in AMP_SEEDS if l == label]) for label in ("float32", "`--amp true`")]
 STEP_ERRORS_AMD48 = (
@@ -1879,8 +1879,8 @@ def sft_idm():
 
 WORDS_SCORERS = ("likelihood", "idm", "idm_pretrain", "consensus", "idm_plus_likelihood")
 VERIFY_WORDS_INTRO = ("The greedy words are the planner's weakest part, and sampled words often hold the demo's step when "
-                      "the greedy ones miss it. The greedy words and K - 1 samples compete (`evlp.word_candidates`); each "
-                      "one's subgoal image is imagined in one pass given those words (`evlp.imagined_subgoals`), and the pick "
+                      "the greedy ones miss it. The greedy words and K - 1 samples compete (`verifiers.word_candidates`); each "
+                      "one's subgoal image is imagined in one pass given those words (`verifiers.imagined_subgoals`), and the pick "
                       "is the candidate with the highest: planner likelihood log P(words | x_t, g) (`likelihood`); IDM score "
                       "log P(words | x_t, imagined image) with the run's final weights (`idm`) or its weights after "
                       "pretraining (`idm_pretrain`); consensus of its imagined image with the other candidates' (each one's "

@@ -1236,7 +1236,15 @@ def test_retry_samples_only_the_plans_whose_last_step_moved_nothing(parts):
     assert np.array_equal(picky[0][3][~still], runs[0][3][~still])
 
 
-def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgoal(parts):
+@pytest.fixture
+def verifiers(monkeypatch):
+    """experiments/verifiers.py (not in the paper): the scorers of K candidates and the VerifyingSystem."""
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    import verifiers
+    return verifiers
+
+
+def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgoal(parts, verifiers):
     """word_candidates' first candidate is plan()'s greedy words, the others samples; imagined_subgoals gives each
     candidate's argmax subgoal image given its words (subgoal_candidates' first image, row by row) and the planner's
     log P(words | x_t, g) (a naive per-word loop agrees); System(verify_words=K) executes the best-scored candidate's
@@ -1247,14 +1255,14 @@ def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgo
     model = evlp.EVLP(cfg, tok, sem).eval()
     b = evlp.batch_of(D, torch.arange(5))
     act, _ = model.plan(b["x_t"], b["instr"], image=False)
-    words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)
+    words = verifiers.word_candidates(model, b["x_t"], b["instr"], 4)
     assert words.shape == (5, 4, act.shape[1]) and torch.equal(words[:, 0], act)
     assert not torch.equal(words[:, 1:], act[:, None].expand(-1, 3, -1))   # the samples differ somewhere
-    goal, logp = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
+    goal, logp = verifiers.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
     assert goal.shape == (5, 4, 3, 64, 64) and logp.shape == (5, 4)
     for r, j in ((0, 0), (3, 2)):
         x, instr, w = b["x_t"][r:r + 1], b["instr"][r:r + 1], words[r, j][None]
-        assert torch.allclose(goal[r, j], evlp.subgoal_candidates(model, tok, x, instr, w, k=2)[0, 0], atol=1e-5)
+        assert torch.allclose(goal[r, j], verifiers.subgoal_candidates(model, tok, x, instr, w, k=2)[0, 0], atol=1e-5)
         with torch.no_grad():
             logits, _ = model([x], evlp._task(1, "<plan>", "cpu"), instr, evlp.shift_right(w), want_image=False)
         naive = sum(torch.log_softmax(logits[0, i], -1)[t].item() for i, t in enumerate(w[0].tolist())
@@ -1262,28 +1270,29 @@ def test_word_candidates_keep_the_greedy_words_first_and_imagine_each_ones_subgo
         assert np.isclose(logp[r, j].item(), naive, atol=1e-4)
     frames, instr = evlp.to_u8(b["x_t"]), [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
     pol = evlp.Policy(cfg, "multimodal").eval()
-    scorers = {"idm": lambda cand, words: evlp.idm_scores(model, b["x_t"], cand, words),
-               "consensus": lambda cand, words: evlp.consensus_scores(b["x_t"], cand),
-               "policy": lambda cand, words: evlp.policy_scores(pol, b["x_t"], words)}   # the words alone
+    scorers = {"idm": lambda cand, words: verifiers.idm_scores(model, b["x_t"], cand, words),
+               "consensus": lambda cand, words: verifiers.consensus_scores(b["x_t"], cand),
+               "policy": lambda cand, words: verifiers.policy_scores(pol, b["x_t"], words)}   # the words alone
     for by, scorer in scorers.items():
-        runs = [evlp.System("w", cfg, tok, model, pol, verify_words=4, verify_by=by).act(frames, instr) for _ in range(2)]
+        runs = [verifiers.VerifyingSystem("w", cfg, tok, model, pol, verify_words=4, verify_by=by).act(frames, instr)
+                for _ in range(2)]
         assert runs[0][0] == runs[1][0] and np.array_equal(runs[0][1], runs[1][1]), by   # seeded: the same on a rerun
         with torch.random.fork_rng(devices=[]):   # the system's own seeded draw, scored here again
             torch.manual_seed(cfg.seed * 100003 + 1)
-            words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)
-            cand, _ = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
+            words = verifiers.word_candidates(model, b["x_t"], b["instr"], 4)
+            cand, _ = verifiers.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
         with torch.no_grad():
             best = scorer(cand, words).argmax(1)
         assert runs[0][0] == [evlp.VOCAB.decode(words[r, best[r]].tolist()) for r in range(5)], by
         assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), best])), by
     for bad in (dict(verify=4), dict(retry=True), dict(text=False)):
         with pytest.raises(ValueError, match="verify"):
-            evlp.System("w", cfg, tok, model, pol, verify_words=4, **bad)
+            verifiers.VerifyingSystem("w", cfg, tok, model, pol, verify_words=4, **bad)
     with pytest.raises(ValueError, match="learned multimodal policy"):
-        evlp.System("w", cfg, tok, model, "oracle", verify_words=4, verify_by="policy")
+        verifiers.VerifyingSystem("w", cfg, tok, model, "oracle", verify_words=4, verify_by="policy")
 
 
-def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_place(parts):
+def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_place(parts, verifiers):
     """policy_scores (B, K): for each candidate's words, log-softmax of the policy's argmax pick plus that of its argmax
     place given that pick, with x_t as the goal (words alone) or each candidate's own goal image; a naive per-row loop
     over Policy.forward agrees, and a candidate's score does not depend on the others beside it."""
@@ -1291,11 +1300,11 @@ def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_pl
     torch.manual_seed(5)
     model, pol = evlp.EVLP(cfg, tok, sem).eval(), evlp.Policy(cfg, "multimodal").eval()
     b = evlp.batch_of(D, torch.arange(3))
-    words = evlp.word_candidates(model, b["x_t"], b["instr"], 4)                    # (3, 4, L)
-    goal, _ = evlp.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
+    words = verifiers.word_candidates(model, b["x_t"], b["instr"], 4)                    # (3, 4, L)
+    goal, _ = verifiers.imagined_subgoals(model, tok, b["x_t"], b["instr"], words)
     S = b["x_t"].shape[-1]
     for g in (None, goal):
-        score = evlp.policy_scores(pol, b["x_t"], words, g)
+        score = verifiers.policy_scores(pol, b["x_t"], words, g)
         assert score.shape == (3, 4) and (score <= 0).all()
         for r, j in ((0, 0), (2, 3), (1, 2)):
             x = b["x_t"][r:r + 1]
@@ -1305,8 +1314,8 @@ def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_pl
                 pick = evlp._pixel_to_xy(lp.argmax()[None], S)
                 lq = torch.log_softmax(pol(x, gj, words[r, j][None], evlp.Policy.heatmap(pick, S)), -1)[0]
             assert np.isclose(score[r, j].item(), (lp.max() + lq.max()).item(), atol=1e-4)
-    alone = evlp.policy_scores(pol, b["x_t"][1:2], words[1:2, 2:3])
-    assert np.isclose(alone.item(), evlp.policy_scores(pol, b["x_t"], words)[1, 2].item(), atol=1e-4)
+    alone = verifiers.policy_scores(pol, b["x_t"][1:2], words[1:2, 2:3])
+    assert np.isclose(alone.item(), verifiers.policy_scores(pol, b["x_t"], words)[1, 2].item(), atol=1e-4)
 
 
 def test_swap_object_word_changes_one_word_of_the_name_and_finds_where_the_new_name_is(parts):
@@ -1386,7 +1395,7 @@ def test_sft_idm_weight_adds_the_idm_loss_to_the_sft_and_rsft_steps(parts, monke
         assert np.isclose(loss[0.5] - loss[0.0], expected, atol=1e-4), stage
 
 
-def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy_words(parts):
+def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy_words(parts, verifiers):
     """idm_logprob is Eq. 1's log-likelihood (a naive per-word loop agrees); subgoal_candidates' first candidate is
     plan()'s argmax image; consensus_scores is each candidate's mean reward against the others (a naive loop);
     System(verify=K) keeps the greedy words, executes the best-scored candidate by each scorer, and draws the same
@@ -1402,39 +1411,40 @@ def test_verify_executes_the_best_scored_of_k_one_pass_candidates_for_the_greedy
     naive = [sum(torch.log_softmax(logits[r, i], -1)[w].item() for i, w in enumerate(act[r].tolist())
                  if w != evlp.VOCAB.pad) for r in range(5)]
     assert np.allclose(lp.detach().numpy(), naive, atol=1e-4)
-    cand = evlp.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
+    cand = verifiers.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
     assert cand.shape == (5, 4, 3, 64, 64)
     assert torch.allclose(cand[:, 0], tok.decode(evlp.targets_to_ids(ids[:, 0], cfg)))
     assert not torch.equal(cand[:, 1], cand[:, 0])   # the samples differ from the argmax image
     with torch.no_grad():
-        idm = evlp.idm_scores(model, b["x_t"], cand, act)
+        idm = verifiers.idm_scores(model, b["x_t"], cand, act)
         assert torch.allclose(idm[:, 2], evlp.idm_logprob(model, b["x_t"], cand[:, 2], act))
-    mbr = evlp.consensus_scores(b["x_t"], cand)
+    mbr = verifiers.consensus_scores(b["x_t"], cand)
     x_t, gen = evlp.to_u8(b["x_t"]), [evlp.to_u8(cand[:, j]) for j in range(4)]
     assert np.isclose(mbr[3, 1].item(), np.mean([evlp.dynamic_reward(x_t[3], gen[1][3], gen[m][3]) for m in (0, 2, 3)]))
     frames, instr = evlp.to_u8(b["x_t"]), [evlp.VOCAB.decode(i) for i in b["instr"].tolist()]
     pol = evlp.Policy(cfg, "multimodal").eval()
     greedy = evlp.System("g", cfg, tok, model, pol).act(frames, instr)
-    scorers = {"idm": lambda cand: evlp.idm_scores(model, b["x_t"], cand, act),
-               "consensus": lambda cand: evlp.consensus_scores(b["x_t"], cand),
-               "policy": lambda cand: evlp.policy_scores(pol, b["x_t"], act[:, None].expand(-1, 4, -1), cand)}
+    scorers = {"idm": lambda cand: verifiers.idm_scores(model, b["x_t"], cand, act),
+               "consensus": lambda cand: verifiers.consensus_scores(b["x_t"], cand),
+               "policy": lambda cand: verifiers.policy_scores(pol, b["x_t"], act[:, None].expand(-1, 4, -1), cand)}
     for by, scorer in scorers.items():
-        runs = [evlp.System("v", cfg, tok, model, pol, verify=4, verify_by=by).act(frames, instr) for _ in range(2)]
+        runs = [verifiers.VerifyingSystem("v", cfg, tok, model, pol, verify=4, verify_by=by).act(frames, instr)
+                for _ in range(2)]
         assert runs[0][0] == greedy[0] and np.array_equal(runs[0][1], runs[1][1]) and np.array_equal(runs[0][2], runs[1][2])
         with torch.random.fork_rng(devices=[]):   # the system's own seeded draw, scored here again
             torch.manual_seed(cfg.seed * 100003 + 1)
-            cand = evlp.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
+            cand = verifiers.subgoal_candidates(model, tok, b["x_t"], b["instr"], act, k=4)
         with torch.no_grad():
             best = scorer(cand).argmax(1)
         assert np.array_equal(runs[0][1], evlp.to_u8(cand[torch.arange(5), best])), by
     with pytest.raises(ValueError, match="one-pass planner"):
-        evlp.System("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem), pol, verify=4)
+        verifiers.VerifyingSystem("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, ar=True), tok, sem), pol, verify=4)
     with pytest.raises(ValueError, match="one-pass planner"):
-        evlp.System("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem), pol, verify=4)
+        verifiers.VerifyingSystem("v", cfg, tok, evlp.EVLP(evlp.replace(cfg, maskgit_steps=4), tok, sem), pol, verify=4)
     with pytest.raises(ValueError, match="one-pass planner"):
-        evlp.System("v", cfg, tok, model, pol, text=False, verify=4)
+        verifiers.VerifyingSystem("v", cfg, tok, model, pol, text=False, verify=4)
     with pytest.raises(ValueError, match="verify_by"):
-        evlp.System("v", cfg, tok, model, pol, verify=4, verify_by="vibes")
+        verifiers.VerifyingSystem("v", cfg, tok, model, pol, verify=4, verify_by="vibes")
 
 
 def test_dagger_record_relabels_reached_states_with_the_oracle_step_and_its_frame():

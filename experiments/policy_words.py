@@ -19,6 +19,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 import evlp  # noqa: E402
+import verifiers  # noqa: E402  (this script's folder is on sys.path)
 
 
 def rates(hit, tasks):
@@ -37,8 +38,8 @@ def policy_words(pol, V, n=512):
         torch.manual_seed(0)   # the same swapped words on a rerun
         swapped, xy, rows = evlp.swap_object_word(b["act"], b["obj_name"], b["obj_xy"], 1.0)
         absent = (rows & xy[:, 0].isnan()).numpy()
-        p_true = evlp.policy_scores(pol, b["x_t"], b["act"][:, None])[:, 0].exp().numpy()
-        p_swap = evlp.policy_scores(pol, b["x_t"], swapped[:, None])[:, 0].exp().numpy()
+        p_true = verifiers.policy_scores(pol, b["x_t"], b["act"][:, None])[:, 0].exp().numpy()
+        p_swap = verifiers.policy_scores(pol, b["x_t"], swapped[:, None])[:, 0].exp().numpy()
         out["present_found"] = rates(p_true > 0.5, list(tasks))
         out["absent_found"] = rates(p_swap[absent] < 0.5, list(tasks[absent]))
         out["absent_swaps"] = int(absent.sum())

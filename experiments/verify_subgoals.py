@@ -3,10 +3,10 @@ can the planner pick the best of its K one-pass subgoal images? (not in the pape
 
 The one-pass head gives K subgoal images for the price of one (Fig. 2), but closed loop executes only the argmax
 image, and a run's SR moves with how well its subgoal images show the move (results/swap_policy_amd48_s*.json). Here
-the argmax image and K - 1 samples, given the words, compete (`evlp.subgoal_candidates`), scored without the true
-next frame by: the model's own inverse dynamics, log P(words | x_t, candidate) (Eq. 1, `evlp.idm_scores`); the same
+the argmax image and K - 1 samples, given the words, compete (`verifiers.subgoal_candidates`), scored without the true
+next frame by: the model's own inverse dynamics, log P(words | x_t, candidate) (Eq. 1, `verifiers.idm_scores`); the same
 with the weights after pretraining, before SFT (the IDM is trained there only); and the candidates' consensus, each
-one's mean dynamic reward against the others (minimum Bayes risk, `evlp.consensus_scores`).
+one's mean dynamic reward against the others (minimum Bayes risk, `verifiers.consensus_scores`).
 
 Readings per finished run:
 - whether the IDM reads x_{t+1} at all, per planner stage: how often the true next frame explains the true words
@@ -14,7 +14,7 @@ Readings per finished run:
 - held out (demo episodes the run never trained on, the true words, 256 transitions over all 20 tasks): dynamic
   reward (Algorithm 1) and PSNR of the argmax image, of an average sample, of each scorer's pick, and of the best of
   K by the true reward (what a perfect scorer would reach);
-- closed loop (`--loop scorer:T`, the pipeline's test episodes): `System(verify=K, verify_by=scorer,
+- closed loop (`--loop scorer:T`, the pipeline's test episodes): `VerifyingSystem(verify=K, verify_by=scorer,
   verify_temperature=T)` against the pipeline's own greedy SR.
 Temperatures are chosen on the held-out reading, never on test episodes. Writes results/verify_subgoals.json (resumable per
 run and reading).
@@ -32,6 +32,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 import evlp  # noqa: E402
+import verifiers  # noqa: E402  (this script's folder is on sys.path)
 
 
 @torch.no_grad()
@@ -53,19 +54,19 @@ def idm_reads_next_frame(run, model, b):
 @torch.no_grad()
 def heldout(b, model, pretrained, tok, k, temperature, chunk=32):
     """The held-out reading at one temperature (seeded: the same samples on a rerun). Scorers: the final model's IDM
-    (what System(verify=K) uses), the pretraining stage's IDM, and the candidates' consensus."""
+    (what VerifyingSystem(verify=K) uses), the pretraining stage's IDM, and the candidates' consensus."""
     torch.manual_seed(0)
     reward, psnr, scores = [], [], {"idm": [], "idm_pretrain": [], "consensus": []}
     for i in range(0, len(b["x_t"]), chunk):
         c = {key: v[i:i + chunk] for key, v in b.items()}
-        cand = evlp.subgoal_candidates(model, tok, c["x_t"], c["instr"], c["act"], k, temperature)
+        cand = verifiers.subgoal_candidates(model, tok, c["x_t"], c["instr"], c["act"], k, temperature)
         x_t, x_next = evlp.to_u8(c["x_t"]), evlp.to_u8(c["x_next"])
         gen = evlp.to_u8(cand.flatten(0, 1)).reshape(*cand.shape[:2], *x_t.shape[1:])   # (B, K, S, S, 3)
         reward.append([[evlp.dynamic_reward(x_t[r], gen[r, j], x_next[r]) for j in range(k)] for r in range(len(x_t))])
         psnr.append([[float(evlp.psnr(gen[r, j], x_next[r])[0]) for j in range(k)] for r in range(len(x_t))])
-        scores["idm"].append(evlp.idm_scores(model, c["x_t"], cand, c["act"]).numpy())
-        scores["idm_pretrain"].append(evlp.idm_scores(pretrained, c["x_t"], cand, c["act"]).numpy())
-        scores["consensus"].append(evlp.consensus_scores(c["x_t"], cand).numpy())
+        scores["idm"].append(verifiers.idm_scores(model, c["x_t"], cand, c["act"]).numpy())
+        scores["idm_pretrain"].append(verifiers.idm_scores(pretrained, c["x_t"], cand, c["act"]).numpy())
+        scores["consensus"].append(verifiers.consensus_scores(c["x_t"], cand).numpy())
     reward, psnr = np.concatenate(reward), np.concatenate(psnr)   # (n, K); candidate 0 is the argmax image
     rows = np.arange(len(reward))
     out = {"temperature": temperature, "k": k, "transitions": len(reward),
@@ -95,15 +96,15 @@ def main():
     ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
     ap.add_argument("--k", type=int, default=8, help="candidates per step: the argmax image and k - 1 samples")
     ap.add_argument("--temperatures", default="0.5,1", help="held-out reading: sampling temperatures")
-    ap.add_argument("--loop", default="", help="closed loop: System(verify=k) as scorer:temperature pairs, e.g. "
+    ap.add_argument("--loop", default="", help="closed loop: VerifyingSystem(verify=k) as scorer:temperature pairs, e.g. "
                                                "consensus:0.5,idm:0.5")
     ap.add_argument("--out", default="results/verify_subgoals.json")
     args = ap.parse_args()
     if args.k < 2:
         ap.error("--k: at least 2 candidates (the argmax image and one sample)")
     loops = [x.split(":") for x in args.loop.split(",") if x]
-    if any(len(x) != 2 or x[0] not in evlp.System.SCORERS for x in loops):
-        ap.error(f"--loop: scorer:temperature pairs, scorers {', '.join(evlp.System.SCORERS)}")
+    if any(len(x) != 2 or x[0] not in verifiers.VerifyingSystem.SCORERS for x in loops):
+        ap.error(f"--loop: scorer:temperature pairs, scorers {', '.join(verifiers.VerifyingSystem.SCORERS)}")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     evlp.record_command(res)
     for run in args.runs.split(","):
@@ -130,7 +131,8 @@ def main():
         for by, t in loops:
             key = f"loop_{by}_k{args.k}_t{float(t):g}"
             if key not in out:
-                system = evlp.System.of_run(cfg, tok, planner, pol, verify=args.k, verify_by=by, verify_temperature=float(t))
+                system = verifiers.VerifyingSystem.of_run(cfg, tok, planner, pol, verify=args.k, verify_by=by,
+                                                          verify_temperature=float(t))
                 out[key] = ev = closed_loop(system, cfg.eval_episodes)
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f} (pipeline greedy {out['pipeline_sr']:.3f}), subgoal PSNR "
                       f"{ev['psnr']:.2f}")

@@ -3,22 +3,22 @@ right action words from K candidates by imagining each one's subgoal? (not in th
 
 Closed loop the planner's greedy words are its weakest part (held-out plan exact ~0.33; with the oracle actor the
 words alone solve about what the whole system does). Sampled words often hold the right step when the greedy ones
-miss it. Here the greedy words and K - 1 samples compete (`evlp.word_candidates`); each candidate's subgoal image is
-imagined in one pass (`evlp.imagined_subgoals`, which also gives the planner's own log P(words | x_t, g)), and the
+miss it. Here the greedy words and K - 1 samples compete (`verifiers.word_candidates`); each candidate's subgoal image is
+imagined in one pass (`verifiers.imagined_subgoals`, which also gives the planner's own log P(words | x_t, g)), and the
 inverse dynamics model scores whether that image shows those words happening: log P(words | x_t, imagined image)
 (Eq. 1, `evlp.idm_logprob`), with the run's final weights and with its weights after pretraining (where the IDM
 was trained; SFT forgets it unless --sft_idm_weight keeps it). Words naming an object that is not there, or a move
 that cannot happen, should imagine an image that does not show them. A third scorer needs no IDM: the candidates'
-consensus, each imagined image's mean dynamic reward against the others' (`evlp.consensus_scores`), a vote over
+consensus, each imagined image's mean dynamic reward against the others' (`verifiers.consensus_scores`), a vote over
 the imagined moves; and the planner's own likelihood of the words. With the run's learned policy (session 51): how
-surely it grounds each candidate's words alone in x_t (`evlp.policy_scores`); with its absent output
+surely it grounds each candidate's words alone in x_t (`verifiers.policy_scores`); with its absent output
 (`--policy_absent`), the likeliest candidate whose named object it finds on the table, against the same rule with the
 table's true object list (`likelihood_if_on_table`: what a perfect detector of the named object reaches).
 
 Held out (demo episodes the run never trained on, 256 transitions over all 20 tasks): exact match of the picked
 words with the demo's per scorer, per family, against the greedy words and against the best of the K (any
 candidate exact: what a perfect scorer reaches). Closed loop (`--loop idm,consensus`, the pipeline's test
-episodes): `System(verify_words=K, verify_by=scorer)` against the pipeline's own greedy SR. Writes
+episodes): `VerifyingSystem(verify_words=K, verify_by=scorer)` against the pipeline's own greedy SR. Writes
 results/verify_words.json (resumable per run and reading).
 """
 import argparse
@@ -33,6 +33,7 @@ import torch
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import envs  # noqa: E402
 import evlp  # noqa: E402
+import verifiers  # noqa: E402  (this script's folder is on sys.path)
 from verify_subgoals import closed_loop  # noqa: E402  (this script's folder is on sys.path)
 
 
@@ -45,18 +46,18 @@ def heldout(b, model, pretrained, tok, k, policy=None, chunk=32):
         scores.update(policy=[], policy_imagined=[])
     for i in range(0, len(b["x_t"]), chunk):
         c = {key: v[i:i + chunk] for key, v in b.items()}
-        words = evlp.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
-        goal, loglik = evlp.imagined_subgoals(model, tok, c["x_t"], c["instr"], words)
+        words = verifiers.word_candidates(model, c["x_t"], c["instr"], k)                     # (B, K, L)
+        goal, loglik = verifiers.imagined_subgoals(model, tok, c["x_t"], c["instr"], words)
         exact.append((words == c["act"][:, None]).all(-1).numpy())                       # (B, K)
         # the candidate's object is one of the pickable objects on the table (a picking action's words 2-4)
         on_table.append((words[:, :, None, 2:5] == c["obj_name"][:, None, :, :3]).all(-1).any(-1).numpy())
         scores["likelihood"].append(loglik.numpy())
-        scores["consensus"].append(evlp.consensus_scores(c["x_t"], goal).numpy())   # the move most candidates imagine
+        scores["consensus"].append(verifiers.consensus_scores(c["x_t"], goal).numpy())   # the move most candidates imagine
         for name, m in (("idm", model), ("idm_pretrain", pretrained)):
-            scores[name].append(evlp.idm_scores(m, c["x_t"], goal, words).numpy())
+            scores[name].append(verifiers.idm_scores(m, c["x_t"], goal, words).numpy())
         if policy is not None:   # the policy grounds the words alone, and with each one's imagined subgoal
-            scores["policy"].append(evlp.policy_scores(policy, c["x_t"], words).numpy())
-            scores["policy_imagined"].append(evlp.policy_scores(policy, c["x_t"], words, goal).numpy())
+            scores["policy"].append(verifiers.policy_scores(policy, c["x_t"], words).numpy())
+            scores["policy_imagined"].append(verifiers.policy_scores(policy, c["x_t"], words, goal).numpy())
     exact, on_table, tasks = np.concatenate(exact), np.concatenate(on_table), list(b["task"])
     scores = {name: np.concatenate(s) for name, s in scores.items()}                   # (N, K) each
     rows, lik = np.arange(len(exact)), scores["likelihood"]
@@ -91,14 +92,14 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", required=True, help="comma-separated finished run names under runs/")
     ap.add_argument("--k", type=int, default=8, help="candidates per step: the greedy words and k - 1 samples")
-    ap.add_argument("--loop", default="", help="closed loop: System(verify_words=k) with these scorers, e.g. idm,consensus")
+    ap.add_argument("--loop", default="", help="closed loop: VerifyingSystem(verify_words=k) with these scorers, e.g. idm,consensus")
     ap.add_argument("--out", default="results/verify_words.json")
     args = ap.parse_args()
     if args.k < 2:
         ap.error("--k: at least 2 candidates (the greedy words and one sample)")
     loops = [x for x in args.loop.split(",") if x]
-    if not set(loops) <= set(evlp.System.SCORERS):
-        ap.error(f"--loop: scorers {', '.join(evlp.System.SCORERS)}")
+    if not set(loops) <= set(verifiers.VerifyingSystem.SCORERS):
+        ap.error(f"--loop: scorers {', '.join(verifiers.VerifyingSystem.SCORERS)}")
     res = json.load(open(args.out)) if os.path.exists(args.out) else {"runs": {}}
     evlp.record_command(res)
     for run in args.runs.split(","):
@@ -118,7 +119,7 @@ def main():
         for by in loops:
             key = f"loop_{by}_k{args.k}"
             if key not in out:
-                system = evlp.System.of_run(cfg, tok, planner, pol, verify_words=args.k, verify_by=by)
+                system = verifiers.VerifyingSystem.of_run(cfg, tok, planner, pol, verify_words=args.k, verify_by=by)
                 out[key] = ev = closed_loop(system, cfg.eval_episodes)
                 print(f"{run} {key}: SR {ev['sr_mean']:.3f} (pipeline greedy {out['pipeline_sr']:.3f}), words valid "
                       f"{ev['valid']:.3f}, exact {ev['exact']:.3f}")
