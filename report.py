@@ -1330,6 +1330,39 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
                "three lowest systems lie within 0.007 of each other and change places from seed to seed.")
 
 
+TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since session 55: the tokenizer on 16 frames a step "
+                 "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), on the AMD EPYC @ 2445 MHz, session 56. Each "
+                 "seed's evlp_rsft and evlp_sft are the five-seed sections' runs reused whole (the table found finished runs "
+                 "with their configs: default, tokb16_sft5200_sS_amd54 and their SFT-only controls default_sft*_amd55); "
+                 "the other four systems start from evlp_rsft's demos, tokenizer, semantic encoder and, where the fields "
+                 "match, its policy, and train the rest. One system and seed per call, seed after seed (`--seeds S "
+                 "--systems X`; resumable). A row's seconds are the stages it trained itself; some ran beside the tests. ")
+
+
+def table1_against_before():
+    """Table 1 at today's default (table1_tokb16.json), each system paired seed for seed with EVLP RSFT and with
+    itself at session 27-54's default (table1_runs_lr1e3)."""
+    r, old = load("table1_tokb16.json"), table1_runs_lr1e3()
+    if r is None or old is None:
+        return []
+    runs = r["runs"]
+    out = ["Each system against EVLP RSFT and against itself at session 27-54's default (table 1 with seeds 3 and 4 "
+           "added, below), seed for seed over the seeds it has here:", "",
+           header("system", "seeds", "SR per seed (session 27-54's)", "paired - EVLP RSFT", "below EVLP RSFT at",
+                  "paired - session 27-54's", "higher at")]
+    for s in r["systems"]:
+        ss = seeds_of(runs, s)
+        now, before = [runs[f"{s}/seed{i}"]["sr_mean"] for i in ss], [old[f"{s}/seed{i}"]["sr_mean"] for i in ss]
+        vs_rsft = [runs[f"{s}/seed{i}"]["sr_mean"] - runs[f"evlp_rsft/seed{i}"]["sr_mean"] for i in ss]
+        gain = [a - b for a, b in zip(now, before)]
+        fmt = lambda xs: (mean_std_se(xs, "+") if len(xs) > 1 else f"{xs[0]:+.3f}")
+        out.append(row(s, ",".join(map(str, ss)), " / ".join(f"{a:.3f} ({b:.3f})" for a, b in zip(now, before)),
+                       "-" if s == "evlp_rsft" else fmt(vs_rsft),
+                       "-" if s == "evlp_rsft" else f"{sum(g < 0 for g in vs_rsft)} of {len(ss)}",
+                       fmt(gain), f"{sum(g > 0 for g in gain)} of {len(ss)}"))
+    return out
+
+
 def table1_runs_lr1e3():
     """Table 1's runs at session 27-54's default, seeds 0-4 ("system/seedS" -> row): seeds 0-2 and the other systems' seeds 3-4
     from the two table-1 files, EVLP RSFT / SFT at seeds 3-4 from the ablation file (A_full / F_wo_rl), or None."""
@@ -2182,7 +2215,10 @@ def report():
              paired_seeds("Today's default against session 27-54's", TODAY_PAIRS, "sft_steps", TODAY_SEEDS)
              if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
-             section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog", TABLE1_LR1E3), "table1_lr1e3.json"),
+             section(lambda r: table1(r, "table1_tokb16.json", "Table 1 at today's default", TABLE1_TOKB16)
+                     + [""] + table1_against_before(), "table1_tokb16.json"),
+             section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog at session 27-54's default", TABLE1_LR1E3),
+                     "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
                      "ablations_lr1e3.json"),
              five_seeds(),

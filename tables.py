@@ -94,6 +94,7 @@ for table in TABLES:   # every table was trained before session 55 gave the quar
 AT_LR1E3 = ("table1_lr1e3", "ablations_lr1e3", "language_policy")   # the tables trained at session 27-54's default config
 TABLES["table1_tokb16"] = {system: {k: v for k, v in o.items() if k not in ("tok_batch", "sft_steps")}   # table 1 at today's
                            for system, o in TABLES["table1_lr1e3"].items()}   # default (session 55: 16 frames, 5,200 SFT steps)
+AT_TODAY = ("table1_tokb16",)   # the tables at today's default config (pin it here when the default moves again)
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),

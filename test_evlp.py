@@ -1659,8 +1659,13 @@ def test_the_default_is_batch12s_schedule_with_more_sft_and_the_tables_trained_b
     assert all(default[k] == v for k, v in {**tables.BATCH12, "sft_steps": 5200}.items()) and default["tok_batch"] == 16
     del default["tok_batch"]   # a metrics.json written before session 53 has no tok_batch: its tokenizer trained on 64
     assert evlp.config_from_dict(default).tok_batch == 64
-    for table, systems in tables.TABLES.items():   # all trained before session 55: their stored runs must still match
-        assert all(evlp.replace(evlp.Config(), **o).tok_batch == 64 for o in systems.values()), table
+    for table, systems in tables.TABLES.items():   # all but AT_TODAY trained before session 55: their stored runs must
+        if table not in tables.AT_TODAY:           # still match
+            assert all(evlp.replace(evlp.Config(), **o).tok_batch == 64 for o in systems.values()), table
+            continue
+        for system, o in systems.items():   # today's default but for the fields that make each system
+            diff = evlp.config_diff(evlp.asdict(evlp.replace(evlp.Config(), **o)), evlp.Config())
+            assert set(diff) <= {"rl", "ar", "plan_text", "generate", "policy"}, (table, system, diff)
     for table in ("table1", "ablations", "dagger", "budget", "vision"):   # their stored runs must still match by config
         for system, o in tables.TABLES[table].items():
             cfg = evlp.asdict(evlp.replace(evlp.Config(), **o))
@@ -1678,10 +1683,11 @@ def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_traine
     for table, systems in tables.TABLES.items():
         for system, o in systems.items():
             cfg = evlp.replace(evlp.Config(), **o)
-            if table in tables.AT_LR1E3:   # trained at session 27-54's default (tables 1 and 3: their reference IS it)
-                assert cfg.sem_warmup == 0.1 and cfg.lr == 1e-3, (table, system)
+            if table in tables.AT_LR1E3 + tables.AT_TODAY:   # trained at session 27-54's default or today's (tables 1
+                assert cfg.sem_warmup == 0.1 and cfg.lr == 1e-3, (table, system)   # and 3: their reference IS it)
                 ref = evlp.replace(evlp.Config(), **next(iter(systems.values())))
-                assert table == "language_policy" or ref == evlp.replace(evlp.Config(), **tables.DEFAULT_27_54)
+                today = {} if table in tables.AT_TODAY else tables.DEFAULT_27_54
+                assert table == "language_policy" or ref == evlp.replace(evlp.Config(), **today)
             else:
                 assert cfg.sem_warmup == 0.03, (table, system)
 
