@@ -516,17 +516,16 @@ def targets_to_ids(t, cfg):
 
 
 def onepass_sample(logits, k, greedy=False):
-    """The one-pass head's sampler (Fig. 2): K image samples drawn from ONE set of logits.
-    logits: (B, N, n_sub, C) -> ids (B, K, N, n_sub), log p (B, K) = sum_i log softmax(logits_i)[x_i]."""
+    """The one-pass head's sampler (Fig. 2): K image samples drawn from ONE set of logits, every position's
+    sub-ids independently. logits: (B, N, n_sub, C) -> ids (B, K, N, n_sub)."""
     if greedy:
-        ids = logits.argmax(-1)[:, None].expand(-1, k, -1, -1)
-    else:
-        ids = torch.distributions.Categorical(logits=logits).sample((k,)).transpose(0, 1)
-    return ids, image_logprob(logits, ids)
+        return logits.argmax(-1)[:, None].expand(-1, k, -1, -1)
+    return torch.distributions.Categorical(logits=logits).sample((k,)).transpose(0, 1)
 
 
 def image_logprob(logits, ids):
-    """log p(x) of image samples ids (B, K, N, S) under per-position logits (B, N, S, C)."""
+    """log p(x) = sum_i log softmax(logits_i)[x_i] of image samples ids (B, K, N, S) under per-position logits
+    (B, N, S, C): what the RL term (Eq. 4) differentiates. (B, K)"""
     logp = F.log_softmax(logits, -1)[:, None].expand(-1, ids.shape[1], -1, -1, -1)
     return logp.gather(-1, ids[..., None]).squeeze(-1).sum((2, 3))
 
@@ -687,9 +686,9 @@ class EVLP(nn.Module):
         ones = torch.ones(q.shape[:2], dtype=torch.bool, device=dev)
         h = self.run(torch.cat([x0, q], 1), k0 + qk, torch.cat([v0, ones], 1), cache)
         logits = self.image_logits(h[:, -self.cfg.n_pos:], images)
-        ids, _ = onepass_sample(logits, k, greedy)
+        ids = onepass_sample(logits, k, greedy)
         if resample is not None and not text:   # with words, the image follows the (sampled) words
-            ids = torch.where(resample[:, None, None, None], onepass_sample(logits, k)[0], ids)
+            ids = torch.where(resample[:, None, None, None], onepass_sample(logits, k), ids)
         return act, ids
 
     def _shared_prefix(self, x0, k0, v0, cache, k):
@@ -824,7 +823,7 @@ def rsft_loss(model, b, reward_fn, cfg):
     """Eq. 5 / Algorithm 2: L = L_SFT + lambda * L_RL, with the K samples drawn from the SAME forward
     pass that gives the SFT image logits (the one-pass head makes the RL term almost free)."""
     sft, logits = sft_loss(model, b)
-    ids, logp = onepass_sample(logits.detach(), cfg.samples)           # (B, K, N, S): no extra forward
+    ids = onepass_sample(logits.detach(), cfg.samples)                 # (B, K, N, S): no extra forward
     logp = image_logprob(logits, ids)                                  # differentiable log P of each sample
     rewards = reward_fn(ids, b)                                        # (B, K)
     rl = rl_loss(logp, group_advantages(rewards), ids.shape[2] * ids.shape[3])

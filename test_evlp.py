@@ -736,7 +736,8 @@ def test_rl_objective_pairs_copies_of_one_planner_to_zero_and_scores_sure_true_t
 def test_image_logprob_equals_naive_loop():
     torch.manual_seed(0)
     logits = torch.randn(2, 5, 3, 7)
-    ids, logp = evlp.onepass_sample(logits, 4)
+    ids = evlp.onepass_sample(logits, 4)
+    logp = evlp.image_logprob(logits, ids)
     naive = torch.zeros(2, 4)
     for b in range(2):
         for k in range(4):
@@ -811,7 +812,7 @@ def test_padding_words_do_not_change_the_loss(parts):
 def test_rl_step_with_positive_advantage_raises_that_samples_logprob():
     torch.manual_seed(0)
     logits = torch.randn(1, 6, 2, 5, requires_grad=True)
-    ids, _ = evlp.onepass_sample(logits.detach(), 4)
+    ids = evlp.onepass_sample(logits.detach(), 4)
     rewards = torch.tensor([[1.0, 0.0, 0.0, 0.0]])
     before = evlp.image_logprob(logits, ids)[0, 0].item()
     evlp.rl_loss(evlp.image_logprob(logits, ids), evlp.group_advantages(rewards), 12).backward()

@@ -45,7 +45,7 @@ def scores(model, tok, cfg, b, k, chunk=128):
         c = {key: v[i:i + chunk] for key, v in b.items()}
         torch.manual_seed(i)   # the same random numbers for every planner scored
         _, logits = evlp.sft_loss(model, c)                                      # (B, N, S, C) given the true words
-        out["teacher_sampled"].append(reward_fn(evlp.onepass_sample(logits, k)[0], c).mean(1))
+        out["teacher_sampled"].append(reward_fn(evlp.onepass_sample(logits, k), c).mean(1))
         out["teacher_greedy"].append(reward_fn(logits.argmax(-1)[:, None], c)[:, 0])
         _, ids = model.plan(c["x_t"], c["instr"], k=k, greedy=False, text=cfg.plan_text)
         out["own_sampled"].append(reward_fn(ids, c).mean(1))

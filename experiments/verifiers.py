@@ -24,7 +24,7 @@ def subgoal_candidates(model, tok, x, instr, act, k, temperature=1.0):
     """Not in the paper: K candidate subgoal images from ONE pass given the words `act` (B, L): the argmax image and
     K - 1 samples at `temperature`, decoded. (B, K, 3, S, S); a verifying System executes the best-scored one."""
     _, logits = model([x], _task(len(x), "<plan>", x.device), instr, shift_right(act))   # (B, N, S, C), as plan() gives
-    ids = onepass_sample(logits / temperature, k)[0]                                 # (B, K, N, S)
+    ids = onepass_sample(logits / temperature, k)                                    # (B, K, N, S)
     ids[:, 0] = logits.argmax(-1)                                                    # the greedy image competes too
     cand = tok.decode(targets_to_ids(ids.flatten(0, 1), model.cfg))                  # (B*K, 3, S, S)
     return cand.view(len(x), k, *cand.shape[1:])
