@@ -1319,7 +1319,7 @@ def test_policy_scores_are_the_log_probability_of_the_policys_argmax_pick_and_pl
     assert np.isclose(alone.item(), verifiers.policy_scores(pol, b["x_t"], words)[1, 2].item(), atol=1e-4)
 
 
-def test_swap_object_word_changes_one_word_of_the_name_and_finds_where_the_new_name_is(parts):
+def test_swap_object_word_changes_one_word_of_the_name_and_finds_where_the_new_name_is(parts, verifiers):
     """swap_object_word changes exactly one of the object's three words, to another word of its kind, on the picking
     rows it draws; the target is the centre of the pickable object so named, NaN (absent) where none is; the policy's
     absent output adds one logit that act() never picks, and policy_loss with absent_share is the pick pass's
@@ -1364,7 +1364,7 @@ def test_swap_object_word_changes_one_word_of_the_name_and_finds_where_the_new_n
     lq = pol(b["x_t"], b["x_next"], b["act"], evlp.Policy.heatmap(b["pick"], S))[:, :S * S]
     hand = torch.nn.functional.cross_entropy(lp, target) + torch.nn.functional.cross_entropy(lq, evlp._xy_to_pixel(b["place"], S))
     assert torch.isclose(loss, hand, atol=1e-5)
-    score = evlp.policy_scores(pol.eval(), b["x_t"][:3], b["act"][:3, None])   # log P(present)
+    score = verifiers.policy_scores(pol.eval(), b["x_t"][:3], b["act"][:3, None])   # log P(present)
     with torch.no_grad():
         p = torch.softmax(pol(b["x_t"][:3], b["x_t"][:3], b["act"][:3], zero[:3]), -1)
     assert torch.allclose(score[:, 0].exp(), 1 - p[:, -1], atol=1e-5)
