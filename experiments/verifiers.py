@@ -3,8 +3,9 @@
 The one-pass head draws K subgoal images for the price of one forward (Sec. 2.1, Fig. 2), but closed loop executes
 only the argmax image (and the greedy words). These are the scorers and the `VerifyingSystem` that
 experiments/verify_subgoals.py and experiments/verify_words.py try in place of the argmax (RESULTS.md, "Can the
-planner pick the best of its K images?" and "... of its K words?"): the planner's own IDM (Eq. 1), the candidates'
-consensus under Algorithm 1 (minimum Bayes risk), and the low-level policy's confidence. None of them reaches SR.
+planner pick the best of its K subgoal images?" and "Can the planner pick the right words from K by imagining each
+one's subgoal?"): the planner's own IDM (Eq. 1), the candidates' consensus under Algorithm 1 (minimum Bayes risk), and
+the low-level policy's confidence. None of them raises closed-loop SR measurably there.
 """
 import os
 import sys
@@ -14,7 +15,6 @@ import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-import evlp  # noqa: E402
 from evlp import (VOCAB, Policy, System, _pixel_to_xy, _task, dynamic_reward, idm_logprob, onepass_sample,  # noqa: E402
                   shift_right, targets_to_ids, to_u8)
 
