@@ -2019,7 +2019,7 @@ def bench(quick_mode=False, out_path=None, name="default"):
     steps = 2 if quick_mode else 4
     thr = {}
     for name, fn, bs in (
-            ("tokenizer", lambda: tokenizer_loss(tok.train(), D["x_t"][:64], cfg)[0], 64),
+            ("tokenizer", lambda: tokenizer_loss(tok.train(), D["x_t"][:cfg.tok_batch], cfg)[0], cfg.tok_batch),
             ("semantic", lambda: siglip_loss(sem.embed_image(D["x_t"][:64]), sem.embed_text(D["caption"][:64]), sem.t, sem.b), 64),
             ("pretrain", lambda: idm_loss(model, batch_of(D, torch.arange(cfg.batch))) + fdm_loss(model, batch_of(D, torch.arange(cfg.batch))), cfg.batch),
             ("sft", lambda: sft_loss(model, batch_of(D, torch.arange(cfg.batch)))[0], cfg.batch),

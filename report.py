@@ -1339,26 +1339,33 @@ TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since s
                  "--systems X`; resumable). A row's seconds are the stages it trained itself; some ran beside the tests. ")
 
 
-def table1_against_before():
-    """Table 1 at today's default (table1_tokb16.json), each system paired seed for seed with EVLP RSFT and with
-    itself at session 27-54's default (table1_runs_lr1e3)."""
-    r, old = load("table1_tokb16.json"), table1_runs_lr1e3()
+ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in tables.py: "
+                    "ablations_lr1e3's systems without its pins of `tok_batch` 64 and 3,600 SFT steps), on the AMD EPYC @ 2445 "
+                    "MHz, session 57. A_full and F_wo_rl are the five-seed sections' runs reused whole (default and "
+                    "default_sft_amd55 at seed 0: the table found finished runs with their configs); the others start "
+                    "from A_full's demos, tokenizer, semantic encoder and, where the fields match, its pretraining and "
+                    "policy, and train the rest. One system and seed per call (`--seeds S --systems X`; resumable). ")
+
+
+def against_before(name, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 added, below"):
+    """A table at today's default (results/<name>), each system paired seed for seed with the reference system and
+    with itself at session 27-54's default (old: {"system/seedS": row})."""
+    r = load(name)
     if r is None or old is None:
         return []
-    runs = r["runs"]
-    out = ["Each system against EVLP RSFT and against itself at session 27-54's default (table 1 with seeds 3 and 4 "
-           "added, below), seed for seed over the seeds it has here:", "",
-           header("system", "seeds", "SR per seed (session 27-54's)", "paired - EVLP RSFT", "below EVLP RSFT at",
+    runs, label = r["runs"], ref.replace("evlp_rsft", "EVLP RSFT")
+    out = [f"Each system against {label} and against itself at session 27-54's default ({where}), seed for seed over "
+           "the seeds it has here:", "",
+           header("system", "seeds", "SR per seed (session 27-54's)", f"paired - {label}", f"below {label} at",
                   "paired - session 27-54's", "higher at")]
     for s in r["systems"]:
-        ss = seeds_of(runs, s)
+        ss = [i for i in seeds_of(runs, s) if f"{ref}/seed{i}" in runs]
         now, before = [runs[f"{s}/seed{i}"]["sr_mean"] for i in ss], [old[f"{s}/seed{i}"]["sr_mean"] for i in ss]
-        vs_rsft = [runs[f"{s}/seed{i}"]["sr_mean"] - runs[f"evlp_rsft/seed{i}"]["sr_mean"] for i in ss]
+        vs_ref = [runs[f"{s}/seed{i}"]["sr_mean"] - runs[f"{ref}/seed{i}"]["sr_mean"] for i in ss]
         gain = [a - b for a, b in zip(now, before)]
         fmt = lambda xs: (mean_std_se(xs, "+") if len(xs) > 1 else f"{xs[0]:+.3f}")
         out.append(row(s, ",".join(map(str, ss)), " / ".join(f"{a:.3f} ({b:.3f})" for a, b in zip(now, before)),
-                       "-" if s == "evlp_rsft" else fmt(vs_rsft),
-                       "-" if s == "evlp_rsft" else f"{sum(g < 0 for g in vs_rsft)} of {len(ss)}",
+                       "-" if s == ref else fmt(vs_ref), "-" if s == ref else f"{sum(g < 0 for g in vs_ref)} of {len(ss)}",
                        fmt(gain), f"{sum(g > 0 for g in gain)} of {len(ss)}"))
     return out
 
@@ -2069,7 +2076,7 @@ def targets():
     tok, pre = st["tokenizer"], st["planner_pretrain"]
     tokdec = [(load(f"pipeline_{n}.json") or {}).get("stages", {}).get("tokenizer") for _, n in TOKDEC_PAIRS]
     tables = {n: load(f"{n}.json") for n in ("table1", "table1_b12", "table1_lr1e3", "ablations", "budget", "vision", "dagger")}
-    t1 = tables["table1_lr1e3"]   # table 1 at the default config
+    t1, t1_today = tables["table1_lr1e3"], load("table1_tokb16.json")   # table 1 at session 27-54's default and today's
     t1_runs = table1_runs_lr1e3() or {}
     t1_seeds = {s: len(seeds_of(t1_runs, s)) for s in (t1["systems"] if t1 and t1_runs else ())}
     older = [(label, n, (tables[n] or {}).get("systems", {}).get("evlp_rsft", {}).get("mean")) for label, n in (
@@ -2159,7 +2166,10 @@ def targets():
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
          ok((best["sr_mean"] or 0) >= 0.9 and min(best["sr_family"].values(), default=0) >= 0.8), f"{best_name.split()[0]}.json"),
-        ("table 1 training seeds per system", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
+        *([("table 1 training seeds per system, today's default", ">= 3",
+            ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1_today["systems"].items()),
+            ok(min(v["mean"]["n_seeds"] for v in t1_today["systems"].values()) >= 3), "table1_tokb16.json")] if t1_today else []),
+        ("... at session 27-54's default", ">= 3", ", ".join(f"{s} {v['mean']['n_seeds']}" for s, v in t1["systems"].items())
          if t1 else "0", ok(t1 and min(v["mean"]["n_seeds"] for v in t1["systems"].values()) >= 3), "table1_lr1e3.json"),
         *([("... with seeds 3 and 4 added (session 45, the five-seed table below)", ">= 3",
             ", ".join(f"{s} {n}" for s, n in t1_seeds.items()), ok(min(t1_seeds.values()) >= 3),
@@ -2216,7 +2226,10 @@ def report():
              if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
              section(lambda r: table1(r, "table1_tokb16.json", "Table 1 at today's default", TABLE1_TOKB16)
-                     + [""] + table1_against_before(), "table1_tokb16.json"),
+                     + [""] + against_before("table1_tokb16.json", table1_runs_lr1e3()), "table1_tokb16.json"),
+             section(lambda r: ablations(r, "ablations_tokb16.json", "Ablations at today's default", ABLATIONS_TOKB16)
+                     + [""] + against_before("ablations_tokb16.json", ablation_runs_lr1e3(), "A_full",
+                                             "the five-seed ablations below"), "ablations_tokb16.json"),
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog at session 27-54's default", TABLE1_LR1E3),
                      "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),

@@ -92,9 +92,10 @@ DEFAULT_27_54 = dict(tok_batch=64, sft_steps=3600)   # session 27-54's default: 
 for table in TABLES:   # every table was trained before session 55 gave the quarter batch's time to SFT (sft_steps is
     TABLES[table] = {system: {**DEFAULT_27_54, **o} for system, o in TABLES[table].items()}   # pinned by BATCH12 / 24)
 AT_LR1E3 = ("table1_lr1e3", "ablations_lr1e3", "language_policy")   # the tables trained at session 27-54's default config
-TABLES["table1_tokb16"] = {system: {k: v for k, v in o.items() if k not in ("tok_batch", "sft_steps")}   # table 1 at today's
-                           for system, o in TABLES["table1_lr1e3"].items()}   # default (session 55: 16 frames, 5,200 SFT steps)
-AT_TODAY = ("table1_tokb16",)   # the tables at today's default config (pin it here when the default moves again)
+for table in ("table1", "ablations"):   # tables 1 and 3 at today's default (session 55: 16 frames, 5,200 SFT steps)
+    TABLES[f"{table}_tokb16"] = {system: {k: v for k, v in o.items() if k not in ("tok_batch", "sft_steps")}
+                                 for system, o in TABLES[f"{table}_lr1e3"].items()}
+AT_TODAY = ("table1_tokb16", "ablations_tokb16")   # the tables at today's default config (pin it here when it moves again)
 SHARES = {  # system -> stages it takes from the reference because they are trained identically
     "evlp_sft": ("planner_pretrain.pt", "planner_sft.pt"), "F_wo_rl": ("planner_pretrain.pt", "planner_sft.pt"),
     "visual_planner": ("planner_pretrain.pt",), "G_rl_only": ("planner_pretrain.pt",),

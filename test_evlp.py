@@ -1666,7 +1666,8 @@ def test_the_default_is_batch12s_schedule_with_more_sft_and_the_tables_trained_b
             continue
         for system, o in systems.items():   # today's default but for the fields that make each system
             diff = evlp.config_diff(evlp.asdict(evlp.replace(evlp.Config(), **o)), evlp.Config())
-            assert set(diff) <= {"rl", "ar", "plan_text", "generate", "policy"}, (table, system, diff)
+            assert set(diff) <= {"rl", "ar", "plan_text", "generate", "policy", "use_spatial", "use_semantic", "idm", "fdm",
+                                 "sft"}, (table, system, diff)
     for table in ("table1", "ablations", "dagger", "budget", "vision"):   # their stored runs must still match by config
         for system, o in tables.TABLES[table].items():
             cfg = evlp.asdict(evlp.replace(evlp.Config(), **o))
