@@ -204,15 +204,16 @@ PIPELINE_AMD24 = ("The default config of session 24 (peak LR 2e-3, the default u
                   "runs/default_amd24, the rest by the command above (a resumed run trains what an uninterrupted one does: "
                   "tested). ")
 BENCH = "bench_default_amd55.json"   # the bench the targets and README read: today's main job's weights
-BENCH_TODAY = ("Today's default at seed 0 on the AMD EPYC (AVX2), session 55: the main job's weights (`runs/default` copied "
+BENCH_TODAY = ("Today's default at seed 0 on the AMD EPYC (AVX2): the main job's weights (`runs/default` copied "
                "to `runs/default_amd55`), timed as session 39's bench on session 27-54's weights (RESULTS.md, \"Sampling "
                "cost with session 27-54's default weights\"): after a warm-up round, each of 5 rounds calls every variant "
-               "once and the best of each is kept, so no ratio compares two different minutes of the VM. The VM ran a fast "
-               "hour (a 1024 x 1024 matmul at 182 GFLOP/s in results/profile_flops_amd55.json 20 minutes before, 134 in "
-               "results/profile_flops.json): every time here is below session 39's, AR's more than the one-pass path's, so AR / "
-               "one-pass is 13.9x against 16.6x there, inside the 13.4-16.6x that two runs of that bench gave minutes "
-               "apart. AR and MaskGIT run on the one-pass weights with their input embedding untrained: a cost reference "
-               "(the cost does not depend on the weights); the N sweep's other group sizes likewise. ")
+               "once and the best of each is kept, so no ratio compares two different minutes of the VM. Rerun in session "
+               "57 with nothing else running, after `onepass_sample` stopped computing the log-probability the sampler "
+               "does not use and with the tokenizer's throughput timed at its 16-frame batch (`tok_batch`; 64 before): "
+               "one-pass 8 images 13.6 ms against session 55's 15.3 (a fast hour of the VM there), AR 200 ms against 212, "
+               "so AR / one-pass is 14.7x against 13.9x, 24.0x before decoding against 20.6x. AR and MaskGIT run on the "
+               "one-pass weights with their input embedding untrained: a cost reference (the cost does not depend on the "
+               "weights); the N sweep's other group sizes likewise. ")
 BENCH_S0_FILE = "bench_ablations_lr1e3_s0_A_full.json"   # the README's bench in sessions 39-54
 BENCH_S0 = ("Session 27-54's default config at seed 0 on the AMD EPYC (AVX2), session 39: `runs/ablations_lr1e3_s0_A_full`, the "
             "ablation table's A_full, whose every measurement equals session 27-54's main job's (`results/pipeline_default_amd28.json`). Every sampling time in the "
@@ -1331,12 +1332,14 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
 
 
 TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since session 55: the tokenizer on 16 frames a step "
-                 "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), on the AMD EPYC @ 2445 MHz, session 56. Each "
+                 "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), on the AMD EPYC @ 2445 MHz, seeds 0-1 "
+                 "in session 56, seed 2 in session 57 (each call alone on the machine). Each "
                  "seed's evlp_rsft and evlp_sft are the five-seed sections' runs reused whole (the table found finished runs "
                  "with their configs: default, tokb16_sft5200_sS_amd54 and their SFT-only controls default_sft*_amd55); "
                  "the other four systems start from evlp_rsft's demos, tokenizer, semantic encoder and, where the fields "
                  "match, its policy, and train the rest. One system and seed per call, seed after seed (`--seeds S "
-                 "--systems X`; resumable). A row's seconds are the stages it trained itself; some ran beside the tests. ")
+                 "--systems X`; resumable). A row's seconds are the stages it trained itself; some of seed 0's ran beside "
+                 "the tests (visual_planner/seed0's 2,524 s most). ")
 
 
 ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in tables.py: "
