@@ -1347,7 +1347,15 @@ ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`T
                     "MHz, session 57. A_full and F_wo_rl are the five-seed sections' runs reused whole (default and "
                     "default_sft_amd55 at seed 0: the table found finished runs with their configs); the others start "
                     "from A_full's demos, tokenizer, semantic encoder and, where the fields match, its pretraining and "
-                    "policy, and train the rest. One system and seed per call (`--seeds S --systems X`; resumable). ")
+                    "policy, and train the rest. One system and seed per call (`--seeds S --systems X`; resumable), each "
+                    "alone on the machine; B_wo_en (~25 minutes) is still to run. Reading at seed 0: the groups of session "
+                    "27-54's five seeds (below) hold. Without RL or the IDM SR is within a run's noise of A_full's (-0.005, "
+                    "-0.004; w/o IDM's subgoals 23.30 dB against 23.04, its words with the oracle actor 0.170 against "
+                    "0.172); without the FDM or the semantic encoder it falls (-0.044 each): w/o FDM's words are a little "
+                    "worse (oracle actor 0.158) and its subgoals worse (22.62 dB), w/o Se's words worse (0.104) and "
+                    "its subgoals not (22.84 dB); RL only writes no right words (oracle actor 0.000, SR 0.010). w/o FDM "
+                    "gains most on its session 27-54 row at this seed (0.125 against 0.047, subgoals 22.62 against 20.45 "
+                    "dB): 5,200 SFT steps recover much of what its missing pretraining cost there. ")
 
 
 def against_before(name, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 added, below"):
