@@ -211,7 +211,10 @@ BENCH_TODAY = ("Today's default at seed 0 on the AMD EPYC (AVX2): the main job's
                "57 with nothing else running, after `onepass_sample` stopped computing the log-probability the sampler "
                "does not use and with the tokenizer's throughput timed at its 16-frame batch (`tok_batch`; 64 before): "
                "one-pass 8 images 13.6 ms against session 55's 15.3 (a fast hour of the VM there), AR 200 ms against 212, "
-               "so AR / one-pass is 14.7x against 13.9x, 24.0x before decoding against 20.6x. AR and MaskGIT run on the "
+               "so AR / one-pass is 14.7x against 13.9x, 24.0x before decoding against 20.6x. The world's steps/s (1,626 "
+               "against 2,396) and every other stage's samples/s are below session 55's: a slower hour of the VM, not "
+               "the code (the world's and these stages' did not change, but RSFT's now computes its log-probability once, "
+               "not twice). AR and MaskGIT run on the "
                "one-pass weights with their input embedding untrained: a cost reference (the cost does not depend on the "
                "weights); the N sweep's other group sizes likewise. ")
 BENCH_S0_FILE = "bench_ablations_lr1e3_s0_A_full.json"   # the README's bench in sessions 39-54
