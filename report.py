@@ -1361,11 +1361,10 @@ ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`T
                     "dB): 5,200 SFT steps recover much of what its missing pretraining cost there. ")
 
 
-def against_before(name, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 added, below"):
-    """A table at today's default (results/<name>), each system paired seed for seed with the reference system and
-    with itself at session 27-54's default (old: {"system/seedS": row})."""
-    r = load(name)
-    if r is None or old is None:
+def against_before(r, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 added, below"):
+    """A table at today's default (its results file r), each system paired seed for seed with the reference system
+    and with itself at session 27-54's default (old: {"system/seedS": row})."""
+    if old is None:
         return []
     runs, label = r["runs"], ref.replace("evlp_rsft", "EVLP RSFT")
     out = [f"Each system against {label} and against itself at session 27-54's default ({where}), seed for seed over "
@@ -2240,10 +2239,10 @@ def report():
              if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
              section(lambda r: table1(r, "table1_tokb16.json", "Table 1 at today's default", TABLE1_TOKB16)
-                     + [""] + against_before("table1_tokb16.json", table1_runs_lr1e3()), "table1_tokb16.json"),
+                     + [""] + against_before(r, table1_runs_lr1e3()), "table1_tokb16.json"),
              section(lambda r: ablations(r, "ablations_tokb16.json", "Ablations at today's default", ABLATIONS_TOKB16)
-                     + [""] + against_before("ablations_tokb16.json", ablation_runs_lr1e3(), "A_full",
-                                             "the five-seed ablations below"), "ablations_tokb16.json"),
+                     + [""] + against_before(r, ablation_runs_lr1e3(), "A_full",
+                                                     "the five-seed ablations below"), "ablations_tokb16.json"),
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog at session 27-54's default", TABLE1_LR1E3),
                      "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
