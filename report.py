@@ -1347,18 +1347,21 @@ TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since s
 
 ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in tables.py: "
                     "ablations_lr1e3's systems without its pins of `tok_batch` 64 and 3,600 SFT steps), on the AMD EPYC @ 2445 "
-                    "MHz, session 57. A_full and F_wo_rl are the five-seed sections' runs reused whole (default and "
-                    "default_sft_amd55 at seed 0: the table found finished runs with their configs); the others start "
-                    "from A_full's demos, tokenizer, semantic encoder and, where the fields match, its pretraining and "
-                    "policy, and train the rest. One system and seed per call (`--seeds S --systems X`; resumable), each "
-                    "alone on the machine; B_wo_en (~25 minutes) is still to run. Reading at seed 0: the groups of session "
-                    "27-54's five seeds (below) hold. Without RL or the IDM SR is within a run's noise of A_full's (-0.005, "
-                    "-0.004; w/o IDM's subgoals 23.30 dB against 23.04, its words with the oracle actor 0.170 against "
-                    "0.172); without the FDM or the semantic encoder it falls (-0.044 each): w/o FDM's words are a little "
-                    "worse (oracle actor 0.158) and its subgoals worse (22.62 dB), w/o Se's words worse (0.104) and "
-                    "its subgoals not (22.84 dB); RL only writes no right words (oracle actor 0.000, SR 0.010). w/o FDM "
-                    "gains most on its session 27-54 row at this seed (0.125 against 0.047, subgoals 22.62 against 20.45 "
-                    "dB): 5,200 SFT steps recover much of what its missing pretraining cost there. ")
+                    "MHz, sessions 57-58. A_full and F_wo_rl are the five-seed sections' runs reused whole (at seed 0 default "
+                    "and default_sft_amd55, at seed 1 tokb16_sft5200_s1_amd54, through table 1's copy, and "
+                    "default_sft_s1_amd55: the table finds finished runs by their configs); the others start from A_full's demos, tokenizer, semantic encoder "
+                    "and, where the fields match, its pretraining and policy, and train the rest. One system and seed per "
+                    "call (`--seeds S --systems X`; resumable), each alone on the machine. Reading at seed 0: the groups of "
+                    "session 27-54's five seeds (below) hold. Without RL or the IDM SR is within a run's noise of A_full's "
+                    "(-0.005, -0.004; w/o IDM's subgoals 23.30 dB against 23.04, its words with the oracle actor 0.170 "
+                    "against 0.172); without the FDM or the semantic encoder it falls (-0.044 each): w/o FDM's words are a "
+                    "little worse (oracle actor 0.158) and its subgoals worse (22.62 dB), w/o Se's words worse (0.104) and "
+                    "its subgoals not (22.84 dB); without the spatial encoder it falls further (-0.081, SR 0.089): its words "
+                    "(oracle actor 0.025) and its subgoals (20.87 dB) both worse; RL only writes no right words (oracle actor "
+                    "0.000, SR 0.010). w/o FDM gains most on its session 27-54 row at this seed (0.125 against 0.047, "
+                    "subgoals 22.62 against 20.45 dB): 5,200 SFT steps recover much of what its missing pretraining cost "
+                    "there; w/o En gains +0.042 (0.089 against 0.047) with words no better (oracle actor 0.025 against "
+                    "0.024). ")
 
 
 def against_before(r, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 added, below"):
