@@ -1345,28 +1345,30 @@ TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since s
                  "the tests (visual_planner/seed0's 2,524 s most). ")
 
 
-ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in tables.py: "
-                    "ablations_lr1e3's systems without its pins of `tok_batch` 64 and 3,600 SFT steps), on the AMD EPYC @ 2445 "
-                    "MHz, sessions 57-58: seeds 0 and 1 of every system, seed 2 of A_full, D_wo_idm, F_wo_rl and G_rl_only. A_full "
-                    "and F_wo_rl are the five-seed sections' runs of each seed reused whole (the table finds finished runs "
-                    "by their configs, directly or through table 1's copies: default and default_sft_amd55 at seed 0); the "
-                    "others start from A_full's demos, tokenizer, semantic encoder and, where the fields match, its "
-                    "pretraining and policy, and train the rest (1,105-1,372 s each; G_rl_only 204-252 s). One system and "
-                    "seed per call (`--seeds S --systems X`; resumable), each alone on the machine. Reading: the groups of "
-                    "session 27-54's five seeds (below) hold at each seed. Without RL or the IDM SR stays within a run's "
-                    "noise of A_full's (paired +0.002 and -0.008 over three seeds; w/o IDM is below at each of the three, "
-                    "by 0.004-0.010, its subgoals a little better, 23.30 / 23.36 / 23.49 dB against 23.04 / 23.16 / 23.25, "
-                    "its words with the oracle actor as good at seed 0 and worse at seeds 1 and 2, 0.137 / 0.156 against "
-                    "0.178 / 0.189). Without the FDM (-0.042) or the semantic encoder (-0.046) it "
-                    "falls at both seeds: w/o FDM's words are about as good (oracle actor 0.158 / 0.185 against 0.172 / 0.178) "
-                    "and its subgoals worse (22.62 / 22.36 dB), w/o Se's words worse (0.104 / 0.102) and its subgoals not "
-                    "(22.84 / 22.97 dB). Without the spatial encoder it falls further (-0.073): its words (oracle actor "
-                    "0.025 / 0.049) and its subgoals (20.87 / 21.09 dB) both worse. RL only writes no right words (oracle "
-                    "actor 0.000 at each seed, SR 0.011 +- 0.007); its imagined next states score 17.93 dB at seeds 0 and 1 "
-                    "and at four of session 27-54's five seeds, equal to four digits, as one fixed image would (at seed "
-                    "2 another, 13.69 dB, as at session 27-54's seed 0, 12.58 dB). Against session 27-54's rows every system but RL only gains at each seed "
-                    "(+0.018 to +0.044 paired); w/o FDM's large gain at seed 0 (0.125 against 0.047) is mostly that "
-                    "seed's old low run: at seed 1 it gains +0.009. ")
+ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in "
+                    "tables.py: ablations_lr1e3's systems without its pins of `tok_batch` 64 and 3,600 SFT steps), on "
+                    "the AMD EPYC @ 2445 MHz, sessions 57-58: seeds 0 and 1 of every system, seed 2 of A_full, "
+                    "D_wo_idm, F_wo_rl and G_rl_only. A_full and F_wo_rl are the five-seed sections' runs of each "
+                    "seed reused whole (the table finds finished runs by their configs, directly or through table 1's "
+                    "copies: default and default_sft_amd55 at seed 0); the others start from A_full's demos, "
+                    "tokenizer, semantic encoder and, where the fields match, its pretraining and policy, and train "
+                    "the rest (1,105-1,372 s each; G_rl_only 204-252 s). One system and seed per call (`--seeds S "
+                    "--systems X`; resumable), each alone on the machine. Reading: the groups of session 27-54's five "
+                    "seeds (below) hold at each seed. Without RL or the IDM SR stays within a run's noise of A_full's "
+                    "(paired +0.002 and -0.008 over three seeds; w/o IDM is below at each of the three, by "
+                    "0.004-0.010, its subgoals a little better, 23.30 / 23.36 / 23.49 dB against 23.04 / 23.16 / "
+                    "23.25, its words with the oracle actor as good at seed 0 and worse at seeds 1 and 2, 0.137 / "
+                    "0.156 against 0.178 / 0.189). Without the FDM (-0.042) or the semantic encoder (-0.046) it falls "
+                    "at both seeds: w/o FDM's words are about as good (oracle actor 0.158 / 0.185 against 0.172 / "
+                    "0.178) and its subgoals worse (22.62 / 22.36 dB), w/o Se's words worse (0.104 / 0.102) and its "
+                    "subgoals not (22.84 / 22.97 dB). Without the spatial encoder it falls further (-0.073): its "
+                    "words (oracle actor 0.025 / 0.049) and its subgoals (20.87 / 21.09 dB) both worse. RL only "
+                    "writes no right words (oracle actor 0.000 at each seed, SR 0.011 +- 0.007); its imagined next "
+                    "states score 17.93 dB at seeds 0 and 1 and at four of session 27-54's five seeds, equal to four "
+                    "digits, as one fixed image would (at seed 2 another, 13.69 dB, as at session 27-54's seed 0, "
+                    "12.58 dB). Against session 27-54's rows every system but RL only gains at each seed (+0.018 to "
+                    "+0.044 paired); w/o FDM's large gain at seed 0 (0.125 against 0.047) is mostly that seed's old "
+                    "low run: at seed 1 it gains +0.009. ")
 
 
 def against_before(r, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 added, below"):
@@ -2250,7 +2252,7 @@ def report():
                      + [""] + against_before(r, table1_runs_lr1e3()), "table1_tokb16.json"),
              section(lambda r: ablations(r, "ablations_tokb16.json", "Ablations at today's default", ABLATIONS_TOKB16)
                      + [""] + against_before(r, ablation_runs_lr1e3(), "A_full",
-                                                     "the five-seed ablations below"), "ablations_tokb16.json"),
+                                             "the five-seed ablations below"), "ablations_tokb16.json"),
              section(lambda r: table1(r, "table1_lr1e3.json", "Table 1 analog at session 27-54's default", TABLE1_LR1E3),
                      "table1_lr1e3.json"),
              section(lambda r: ablations(r, "ablations_lr1e3.json", "Ablations, tables 3 and 4", ABLATIONS_LR1E3),
