@@ -2133,12 +2133,13 @@ def _seed_list(text):
 def main(argv=None):
     import tables   # the paper's tables live beside the method (tables.py imports this module)
     ap = argparse.ArgumentParser(description="EVLP-mini: train and evaluate the whole pipeline (default) or bench")
-    ap.add_argument("command", nargs="?", default="run", choices=["run", "bench", "soak", "compressibility", "fig6", *tables.TABLES])
+    commands = ["run", "bench", "soak", "compressibility", "fig6", "subgoal_spread", *tables.TABLES]
+    ap.add_argument("command", nargs="?", default="run", choices=commands)
     ap.add_argument("--quick", action="store_true", help="tiny budgets, every stage (<= 2 min)")
     ap.add_argument("--seeds", default="0,1,2", type=_seed_list,
                     help=f"table commands ({', '.join(tables.TABLES)}), fig6 and compressibility: training seeds")
     ap.add_argument("--systems", default=None, help="table commands: only these systems (comma-separated)")
-    ap.add_argument("--out", default=None, help="table commands, fig6, compressibility: results file "
+    ap.add_argument("--out", default=None, help="table commands, fig6, compressibility, subgoal_spread: results file "
                                                  "(default results/<command>.json)")
     docs = _field_help()
     for f in fields(Config):
@@ -2156,6 +2157,8 @@ def main(argv=None):
         return tables.compressibility(_config_from_args(args), seeds=seeds, out_path=out)
     if args.command == "fig6":
         return tables.fig6(_config_from_args(args), seeds=seeds, out_path=out)
+    if args.command == "subgoal_spread":
+        return tables.subgoal_spreads(out_path=out)
     if args.command in tables.TABLES:
         systems = args.systems.split(",") if args.systems else None
         if systems and not set(systems) <= set(tables.TABLES[args.command]):

@@ -1,7 +1,7 @@
 """The paper's tables as experiments over `evlp` runs: systems x training seeds, resumable.
 
 `python evlp.py table1 | ablations | budget | dagger | vision` (run_table), `python evlp.py compressibility`
-(App. B.1), `python evlp.py fig6` and `python evlp.py soak` land here. Each system is a set of `evlp.Config`
+(App. B.1), `python evlp.py fig6`, `python evlp.py subgoal_spread` and `python evlp.py soak` land here. Each system is a set of `evlp.Config`
 overrides (TABLES); a system starts from the reference system's stages that it would train identically
 (SHARES), so a table costs only what differs. Every system x seed result is written to results/<table>.json as it finishes.
 """
@@ -12,9 +12,11 @@ import time
 from dataclasses import replace
 
 import numpy as np
+import torch
 
 import envs
-from evlp import ARCH_FIELDS, TRAIN_FIELDS, Config, System, config_diff, evaluate, machine, pipeline, quick
+from evlp import (ARCH_FIELDS, TRAIN_FIELDS, Config, System, config_diff, config_from_dict, evaluate, heldout_batch,
+                  load_run, machine, pipeline, quick, targets_to_ids, to_tensors)
 
 BATCH24 = dict(batch=24, pretrain_steps=400, sft_steps=1800, rsft_steps=200, policy_steps=600)   # the default until session 22
 BATCH12 = dict(batch=12, pretrain_steps=800, sft_steps=3600, rsft_steps=400, policy_steps=1200)   # BATCH24's samples, 2x the updates
@@ -332,6 +334,41 @@ def _plot_fig6(res, path):
     means.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
+
+
+@torch.no_grad()
+def subgoal_spread(planner, tok, b):
+    """Greedy subgoals (as closed loop plans them) for a batch of different inputs: how many distinct sub-id grids
+    among them, and the decoded images' pixel std across inputs, mean over pixels. A planner that imagines one
+    image whatever it sees scores 1 and 0."""
+    _, ids = planner.plan(b["x_t"], b["instr"], text=planner.cfg.plan_text)
+    images = tok.decode(targets_to_ids(ids[:, 0], planner.cfg))                  # (B, 3, S, S)
+    return len({tuple(grid.flatten().tolist()) for grid in ids[:, 0]}), float(images.std(0).mean())
+
+
+def subgoal_spreads(table_names=("table1_tokb16", "ablations_tokb16"), n=16, out_path="results/subgoal_spread.json"):
+    """python evlp.py subgoal_spread: subgoal_spread of every finished run of these tables' results files that
+    imagines subgoals, on n held-out states spread over the 20 tasks (heldout_batch); each row saved as it finishes."""
+    res = json.load(open(out_path)) if os.path.exists(out_path) else {}
+    res.update({"command": _command("subgoal_spread", out_path), "n_inputs": n})
+    runs = res.setdefault("runs", {})
+    for table in table_names:
+        for key in json.load(open(f"results/{table}.json"))["runs"]:
+            system, seed = key.split("/seed")
+            name = f"{table}_s{seed}_{system}"
+            if f"{table}/{key}" in runs or not _finished(name):
+                continue
+            cfg = config_from_dict(json.load(open(os.path.join("runs", name, "metrics.json")))["config"])
+            if not cfg.generate or cfg.policy == "instruction":   # no subgoal images to compare
+                continue
+            _, _, (tok, _, planner, _) = load_run(name, until="planner")
+            _, V = envs.split_by_episode(to_tensors(envs.load_npz(os.path.join("runs", name, "demos.npz"))))
+            distinct, std = subgoal_spread(planner, tok, heldout_batch(V, n))
+            runs[f"{table}/{key}"] = {"run": name, "distinct": distinct, "pixel_std": std}
+            print(f"{table}/{key:22s} {distinct:3d} distinct subgoals of {n}, pixel std across inputs {std:.4f}")
+            os.makedirs(os.path.dirname(out_path), exist_ok=True)
+            json.dump(res, open(out_path, "w"), indent=1)
+    return res
 
 
 def _write_table(res, out_path):

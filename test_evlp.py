@@ -659,6 +659,20 @@ def test_plan_matches_teacher_forced_forward_one_pass(parts, flags):
     assert torch.equal(logits.argmax(-1), ids[:, 0]), "plan() and the training forward build different queries"
 
 
+def test_subgoal_spread_counts_distinct_subgoals_and_one_for_a_planner_that_ignores_its_input(parts):
+    """tables.subgoal_spread, the probe behind "RL only imagines one image": a random planner imagines a different
+    image for each of 6 different inputs; with its image head's weights zeroed (the bias alone decides) one."""
+    cfg, D, tok, sem = parts
+    torch.manual_seed(0)
+    planner = evlp.EVLP(cfg, tok, sem).eval()
+    b = evlp.batch_of(D, torch.linspace(0, len(D["x_t"]) - 1, 6).long())
+    distinct, std = tables.subgoal_spread(planner, tok, b)
+    assert distinct == 6 and std > 0.01
+    with torch.no_grad():
+        planner.img_head.weight.zero_()
+    assert tables.subgoal_spread(planner, tok, b) == (1, 0.0)
+
+
 def test_locality_prior_biases_each_query_toward_its_own_x_t_token_and_learns(parts):
     cfg, D, tok, sem = parts
     model = evlp.EVLP(evlp.replace(cfg, query_locality=3.0), tok, sem)
