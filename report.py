@@ -434,6 +434,18 @@ FIG6_LR1E3 = ("At session 27-54's default config (peak LR 1e-3; since session 55
               "command above, session 43). Its RSFT and SFT-only runs have exactly the configs of the ablation table's "
               "A_full and F_wo_rl rows (the SFT-only runs of seeds 0 and 1, trained here, equal F_wo_rl's SR per family and "
               "plan exact; at seeds 3 and 4 both are those rows, reused whole); only the decoded-reference RSFT is new. ")
+COMPRESS_TODAY = ("At today's default (session 59, the AMD EPYC @ 2445 MHz), seeds 0-4, from each seed's default run, "
+                  "which is also the dynamic-reward row, reused whole: the main job (`default`) at seed 0, the ablation "
+                  "table's A_full at seeds 1 and 2, the five-seed section's `default_s3_amd55` and `default_s4_amd55` at "
+                  "seeds 3 and 4; only the two JPEG rewards' last stages and their closed loops are trained here (203-245 "
+                  "s each alone; seed 0's two and seed 1's compress 851-941 s, while `python evlp.py subgoal_spread` "
+                  "shared the cores). Reading: the RL term does what each reward asks, at each of the five seeds: with "
+                  "the compressibility reward the held-out greedy subgoals end 0.005-0.021 kB smaller than they start "
+                  "(0.005-0.016 kB below the dynamic row's end), with the incompressibility reward 0.012-0.022 kB larger "
+                  "(0.014-0.025 kB above), as at session 27-54's default (below). SR does not move (paired with the "
+                  "dynamic row +0.001 +- 0.008 and +0.003 +- 0.006). The dynamic reward's own row ends below its start "
+                  "in held-out dynamic reward at 4 of 5 seeds, and below the compressibility row's at 4 of 5: on held-out "
+                  "transitions RSFT with the dynamic reward does not raise it (Fig. 6's reading). ")
 COMPRESS_LR1E3 = ("At session 27-54's default config (peak LR 1e-3; since session 55 the command needs `--tok_batch 64 --sft_steps 3600` for it), from each seed's default run (`ablations_lr1e3_s<seed>_A_full`, the "
                   "ablation table's A_full, which is also the dynamic-reward row, reused whole; seed 2's rows were written in "
                   "session 34 by the one-seed command of that day and rewritten, equal, from its runs; seeds 3 and 4 added in session 46, "
@@ -2284,6 +2296,7 @@ def report():
              ablations_five_seeds(),
              section(lambda r: fig6(r, "fig6_amd55.json", FIG6_TODAY), "fig6_amd55.json"),
              section(lambda r: fig6(r, "fig6_lr1e3.json", FIG6_LR1E3), "fig6_lr1e3.json"),
+             section(lambda r: compressibility(r, "compressibility_tokb16.json", COMPRESS_TODAY), "compressibility_tokb16.json"),
              section(lambda r: compressibility(r, "compressibility_lr1e3.json", COMPRESS_LR1E3), "compressibility_lr1e3.json"),
              section(lambda r: bench(r, BENCH, intro=BENCH_TODAY), BENCH)]
     studies = [section(lambda r: pipeline(r, "pipeline_default_intel.json", "The main job on the Intel machine", MAIN_INTEL),
