@@ -1379,18 +1379,18 @@ ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`T
                     "four of session 27-54's five seeds, equal to four digits, as one fixed image would (at seed 2 "
                     "another, 13.69 dB, as at session 27-54's seed 0, 12.58 dB), and its greedy subgoal is one image "
                     "for 16 different held-out inputs at each seed (`python evlp.py subgoal_spread`, RESULTS.md; every "
-                    "other system here imagines 16 different ones): RL alone collapses to one image. Against session 27-54's rows every "
-                    "system but RL only gains at each seed (+0.020 to +0.039 paired); w/o FDM's large gain at seed 0 "
-                    "(0.125 against 0.047) is mostly that seed's old low run: at seeds 1 and 2 it gains +0.009 and "
-                    "+0.022. ")
+                    "other system here imagines 16 different ones): RL alone collapses to one image. Against session "
+                    "27-54's rows every system but RL only gains at each seed (+0.020 to +0.039 paired); w/o FDM's "
+                    "large gain at seed 0 (0.125 against 0.047) is mostly that seed's old low run: at seeds 1 and 2 it "
+                    "gains +0.009 and +0.022. ")
 
 
 SUBGOAL_SPREAD = ("Each finished run of table 1 and the ablations at today's default whose planner imagines subgoals, "
                   "loaded (`evlp.load_run`) and asked for its greedy subgoal (`plan()`, as closed loop plans: its own "
                   "greedy words first where it writes words) for the same 16 held-out states spread over the 20 tasks "
                   "(`heldout_batch`). `distinct`: how many of the 16 sub-id grids differ; `pixel std`: the decoded "
-                  "images' std across the 16 inputs, mean over pixels (one fixed image: 1 and 0.0000). Session 59, on runs "
-                  "trained in sessions 55-59. Reading: RL only (Eq. 4 from the pretrained planner, no SFT) imagines one "
+                  "images' std across the 16 inputs, mean over pixels (one fixed image: 1 and 0.0000). Session 59, "
+                  "on runs trained in sessions 55-59. Reading: RL only (Eq. 4 from the pretrained planner, no SFT) imagines one "
                   "image whatever it sees, at each of its three seeds (std exactly 0; at seed 2 another image than at "
                   "seeds 0 and 1, hence its other next-state PSNR); every one-pass planner trained with SFT imagines 16 "
                   "different ones (std 0.095-0.106), the ablations that fall (w/o En, Se, FDM) included; EVLP-AR only "

@@ -3,7 +3,8 @@
 `python evlp.py table1 | ablations | budget | dagger | vision` (run_table), `python evlp.py compressibility`
 (App. B.1), `python evlp.py fig6`, `python evlp.py subgoal_spread` and `python evlp.py soak` land here. Each
 system is a set of `evlp.Config` overrides (TABLES); a system starts from the reference system's stages that it
-would train identically (SHARES), so a table costs only what differs. Every system x seed result is written to results/<table>.json as it finishes.
+would train identically (SHARES), so a table costs only what differs. Every system x seed result is written to
+results/<table>.json as it finishes.
 """
 import json
 import os
