@@ -1,5 +1,5 @@
-"""python experiments/profile_steps.py [--only flops [--run r]] [--out FILE]: where a training step's time goes, and
-the speed levers tried on it.
+"""python experiments/profile_steps.py [--only flops|threads [--run r]] [--out FILE]: where a training step's time
+goes, and the speed levers tried on it.
 
 Times (2 threads, untrained weights at the default config, real demo frames from envs.collect) a tokenizer step
 (batch 64) and an SFT step (batch 24) with their top torch.profiler ops; the attention of one SFT layer with
@@ -11,12 +11,19 @@ AVX-512 BF16). Writes results/profile_steps.json.
 given), its FLOPs counted by torch.utils.flop_counter (forward + backward) against its time, beside a 1024 x 1024
 matmul's rate (what the CPU gives, the best of 5 rounds), and the FLOPs of the whole default schedule: is a stage
 compute-bound, and what would the 20-minute target need?
+
+`--only threads --run r`: the SFT stage's step (the pipeline's own train_planner loop, on run r's pretrained planner
+and demos) in one process at 1 and at 2 threads, and under `torchrun --nproc_per_node=2` with one thread per rank
+(DDP, each rank half the batch): is the second core better spent inside a step or on a second rank?
 """
 import argparse
 import json
 import os
+import subprocess
 import sys
+import tempfile
 import time
+from dataclasses import replace
 
 import torch
 import torch.nn.functional as F
@@ -105,13 +112,58 @@ def stage_flops(cfg, D, tok, sem, model=None, pol=None):
     return out
 
 
+def sft_step_ms(run, threads, steps=60):
+    """ms per SFT step of train_planner on run's pretrained planner at `threads` CPU threads (under torchrun the
+    pipeline gives each rank threads // world of them, and the sampler batch // world rows)."""
+    m = json.load(open(os.path.join("runs", run, "metrics.json")))
+    cfg = replace(evlp.config_from_dict(m["config"]), threads=threads)
+    _, (tok, sem, model, _) = evlp.pipeline(cfg, progress=False, until="planner_pretrain")   # loads, trains nothing
+    D, _ = envs.split_by_episode(evlp.to_tensors(envs.load_npz(os.path.join("runs", run, "demos.npz"))))
+    D = evlp.add_image_targets(D, tok, cfg)
+    evlp.train_planner(cfg, model, D, "sft", 5)   # warm-up: first calls allocate
+    t0 = time.perf_counter()
+    evlp.train_planner(cfg, model, D, "sft", steps)
+    return {"sft_step_ms": 1000 * (time.perf_counter() - t0) / steps, "world": evlp.dist_world(),
+            "threads_per_rank": torch.get_num_threads(), "rows_per_rank": max(1, cfg.batch // evlp.dist_world())}
+
+
+def thread_layouts(run):
+    """The same SFT step in three layouts of 2 cores, each in a fresh process (torch fixes its threads per process)."""
+    out = {}
+    for name, launch, threads in (("1_process_1_thread", [sys.executable], 1),
+                                  ("1_process_2_threads", [sys.executable], 2),
+                                  ("2_ranks_1_thread_each", ["torchrun", "--nproc_per_node=2"], 2)):
+        with tempfile.NamedTemporaryFile(suffix=".json") as f:   # torchrun would take --run for its own --run-path
+            subprocess.run([*launch, os.path.abspath(__file__), "--only", "threads_child", "--out", f.name], check=True,
+                           env={**os.environ, "PROFILE_RUN": run, "PROFILE_THREADS": str(threads)})
+            out[name] = json.load(open(f.name))
+    return out
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default="results/profile_steps.json")
-    ap.add_argument("--only", default="", choices=["", "flops"], help="flops: the per-stage FLOP rates instead")
+    ap.add_argument("--only", default="", choices=["", "flops", "threads", "threads_child"],
+                    help="flops: the per-stage FLOP rates instead; threads: the SFT step at 1 / 2 threads and 2 ranks")
     ap.add_argument("--run", default="", help="with --only flops: time the planner and policy steps on this finished "
-                    "run's weights (demos, tokenizer and encoder too)")
+                    "run's weights (demos, tokenizer and encoder too); with --only threads: the run to train on")
     args = ap.parse_args()
+    if args.only == "threads_child":   # one layout of thread_layouts, in its own process (or rank)
+        res = sft_step_ms(os.environ["PROFILE_RUN"], int(os.environ["PROFILE_THREADS"]))
+        if evlp.dist_rank() == 0:
+            json.dump(res, open(args.out, "w"))
+        if evlp.dist_world() > 1:
+            torch.distributed.destroy_process_group()
+        return
+    if args.only == "threads":
+        if not args.run:
+            ap.error("--only threads needs --run (a finished run to train its SFT stage on)")
+        res = {"command": "python " + " ".join(sys.argv), "machine": evlp.machine(), "run": args.run,
+               "layouts": thread_layouts(args.run)}
+        os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
+        json.dump(res, open(args.out, "w"), indent=1)
+        print(json.dumps(res, indent=1))
+        return
     torch.set_num_threads(2)
     torch.set_flush_denormal(True)   # as the pipeline
     torch.manual_seed(0)
