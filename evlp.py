@@ -1768,7 +1768,8 @@ def pipeline(cfg, progress=True, until=None):
             if progress:
                 print(f"[{name}] {time.strftime('%H:%M:%S')} {_short(m)}")
         # training draws random numbers and loading does not: reseed, so that the next model's initialization and
-        # training are the same whether this stage trained or was loaded (a resumed or table-shared run is the same run)
+        # training are the same whether this stage trained or was loaded (a resumed run is the same run). The seed
+        # counts stages, so a run with fewer planner stages (RL only: no SFT) draws its policy from another seed
         set_seed(cfg.seed + 1000 * len(used))
 
     demo_path = os.path.join(run, "demos.npz")
