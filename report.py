@@ -1347,14 +1347,22 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
 
 
 TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since session 55: the tokenizer on 16 frames a step "
-                 "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), on the AMD EPYC @ 2445 MHz, seeds 0-1 "
-                 "in session 56, seed 2 in session 57 (each call alone on the machine). Each "
-                 "seed's evlp_rsft and evlp_sft are the five-seed sections' runs reused whole (the table found finished runs "
-                 "with their configs: default, tokb16_sft5200_sS_amd54 and their SFT-only controls default_sft*_amd55); "
-                 "the other four systems start from evlp_rsft's demos, tokenizer, semantic encoder and, where the fields "
-                 "match, its policy, and train the rest. One system and seed per call, seed after seed (`--seeds S "
-                 "--systems X`; resumable). A row's seconds are the stages it trained itself; some of seed 0's ran beside "
-                 "the tests (visual_planner/seed0's 2,524 s most). ")
+                 "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), seeds 0-1 in session 56 and seed 2 "
+                 "in session 57 on the AMD EPYC @ 2445 MHz, seed 3 in sessions 63-65 (each call alone on the machine). "
+                 "Each seed's evlp_rsft and evlp_sft are the five-seed sections' runs reused whole (the table found finished "
+                 "runs with their configs: default, tokb16_sft5200_sS_amd54 and their SFT-only controls "
+                 "default_sft*_amd55; at seed 3 the ablation table's A_full and F_wo_rl, trained again in session 63 "
+                 "from that seed's data, tokenizer and semantic encoder: their SR and PSNRs to every digit); the other "
+                 "four systems start from evlp_rsft's demos, tokenizer, semantic encoder and, where the fields "
+                 "match, its policy, and train the rest. Seed 3's other four (sessions 64-65) ran on the AVX-512 AMD "
+                 "host (AMD EPYC @ 2596 MHz) in checkouts without evlp_rsft's run directory: evlp_ar and visual_planner "
+                 "trained the first stages again (part of their seconds), language_planner and end_to_end started "
+                 "from visual_planner's. Its kernels give other numbers from one seed (tokenizer 27.35 dB against "
+                 "27.29 on the AVX2 host; end_to_end 0.036 against session 45's 0.044, where seeds 0-2 repeated bit "
+                 "for bit), so seed 3's paired differences also hold a change of host: the next section reruns "
+                 "evlp_rsft and evlp_sft at seed 3 there. One system and seed per call, seed after seed (`--seeds S "
+                 "--systems X`; resumable). A row's seconds are the stages it trained itself; some of seed 0's ran "
+                 "beside the tests (visual_planner/seed0's 2,524 s most). ")
 
 
 ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in "
@@ -1443,6 +1451,34 @@ def against_before(r, old, ref="evlp_rsft", where="table 1 with seeds 3 and 4 ad
         out.append(row(s, ",".join(map(str, ss)), " / ".join(f"{a:.3f} ({b:.3f})" for a, b in zip(now, before)),
                        "-" if s == ref else fmt(vs_ref), "-" if s == ref else f"{sum(g < 0 for g in vs_ref)} of {len(ss)}",
                        fmt(gain), f"{sum(g > 0 for g in gain)} of {len(ss)}"))
+    return out
+
+
+TABLE1_S3_HOST = ("Table 1's seed 3 of EVLP RSFT and SFT trained again on the AVX-512 AMD host (AMD EPYC @ 2596 MHz), "
+                  "where seed 3's other four systems ran (session 65), from the demos, tokenizer and semantic encoder "
+                  "the visual planner trained there; beside the AVX2 host's rows of table 1 (the ablation table's "
+                  "A_full and F_wo_rl). The same code, config and seed on two hosts: how far a change of kernels moves "
+                  "one run. Reading: the policy repeats to every digit (pick / place), the planner does not: SR +0.005 "
+                  "and +0.011, the oracle actor +0.042 and +0.036 (plan exact +0.07 and +0.08), as far as one seed "
+                  "from another (EVLP RSFT's SR std 0.009 and oracle actor's 0.016 over table 1's four seeds). "
+                  "Against this host's EVLP RSFT, seed 3's other four systems are still below it (-0.093 to "
+                  "-0.127) and EVLP SFT above it by 0.006 (below by 0.000 on the AVX2 host). ")
+
+
+def host_check(r, name, other="table1_tokb16.json", title="Table 1's seed 3 on both hosts", intro=TABLE1_S3_HOST):
+    """The same systems and seeds trained on two hosts (r: this host's table file, other: the table it repeats)."""
+    base = load(other)
+    out = [f"### {title}: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/{name}`)",
+           f"{intro}Each cell: AVX2 host / AVX-512 host.", "",
+           header("run", "SR", "oracle-actor SR", "subgoal PSNR", "next-state PSNR", "plan exact", "pick", "place", "s")]
+    for k, v in sorted(r["runs"].items()):
+        b = base["runs"][k]
+        both = lambda get, d=3: " / ".join(f(get(x), d) for x in (b, v))
+        out.append(row(k, both(lambda x: x["sr_mean"]), both(lambda x: x["oracle_actor"]["sr_mean"]),
+                       both(lambda x: x.get("psnr"), 2), both(lambda x: x["next_state"]["psnr"], 2),
+                       both(lambda x: x.get("plan_exact")),
+                       both(lambda x: x["policy"]["pick_acc"]), both(lambda x: x["policy"]["place_acc"]),
+                       both(lambda x: x["seconds"], 0)))
     return out
 
 
@@ -2303,6 +2339,7 @@ def report():
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
              section(lambda r: table1(r, "table1_tokb16.json", "Table 1 at today's default", TABLE1_TOKB16)
                      + [""] + against_before(r, table1_runs_lr1e3()), "table1_tokb16.json"),
+             section(lambda r: host_check(r, "table1_tokb16_s3_amd2596.json"), "table1_tokb16_s3_amd2596.json"),
              section(lambda r: ablations(r, "ablations_tokb16.json", "Ablations at today's default", ABLATIONS_TOKB16)
                      + [""] + against_before(r, ablation_runs_lr1e3(), "A_full",
                                              "the five-seed ablations below"), "ablations_tokb16.json"),
