@@ -246,6 +246,10 @@ CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC
                    "first version, c348156's, attention in bfloat16 too, took 1,947 s: RESULTS.md, \"Where the time goes\"). The "
                    "first row is the README's main job of sessions 28-54 (`python evlp.py` in session 28), the same config and seed on "
                    "the AVX2 host. ")
+BENCH_AMD65 = ("Session 65's bench on the AVX-512 AMD host at today's default config, with the weights of table 1's "
+               "seed-3 EVLP RSFT trained on that host (`runs/table1_tokb16_s3_evlp_rsft` copied to "
+               "`runs/tokb16_s3_amd65`; the section \"Table 1's seed 3 on both hosts\" in the README), timed as the "
+               "README's bench (one set of interleaved rounds; the cost does not depend on the seed's weights). ")
 BENCH_AMD47 = ("Session 47's bench on the AVX-512 AMD host, with the weights of `python evlp.py --name default_amd47` "
                "(the section above), timed as the README's bench (one set of interleaved rounds).")
 PIPELINE_LOC6 = ("Session 25's default (peak LR 2e-3: at later commits add `--lr 2e-3`) with `--query_locality 6` (not in the paper: the locality prior of the pretraining screen "
@@ -2202,6 +2206,7 @@ def targets():
     old = load("pipeline_default_amd28.json")   # session 27-54's default at seed 0: the main job of sessions 28-54
     again = load("pipeline_default_amd31.json")   # the same config and seed from scratch in session 31, another AMD host
     amd47, amp47, bench47 = (load(f"{n}_amd47.json") for n in ("pipeline_default", "pipeline_default_amp", "bench_default"))
+    bench65 = load("bench_tokb16_s3_amd65.json")
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2313,6 +2318,9 @@ def targets():
         *([(f"... on the AVX-512 AMD host, session 47 (`{bench47['command']}`)", ">= 20x", f"{bench47['ar_over_onepass_8']:.1f}x "
             f"({bench47['ar_over_onepass_8_before_decoding']:.1f}x before decoding)", ok(bench47["ar_over_onepass_8"] >= 20),
             "bench_default_amd47.json")] if bench47 else []),
+        *([(f"... today's default on the AVX-512 AMD host, session 65 (`{bench65['command']}`)", ">= 20x",
+            f"{bench65['ar_over_onepass_8']:.1f}x ({bench65['ar_over_onepass_8_before_decoding']:.1f}x before decoding)",
+            ok(bench65["ar_over_onepass_8"] >= 20), "bench_tokb16_s3_amd65.json")] if bench65 else []),
         *([("... AR drawing the 8 one after another, as table 6 does (42.64 s = 8 x 5.33 s)", ">= 20x",
             f"{b['ar_sequential_over_onepass_8']:.1f}x", ok(b["ar_sequential_over_onepass_8"] >= 20), BENCH)]
           if "ar_sequential_over_onepass_8" in b else []),
@@ -2412,6 +2420,8 @@ def report():
                sft_idm(),
                section(verify_words, "verify_words.json"),
                section(policy_words, "policy_words.json"),
+               section(lambda r: bench(r, "bench_tokb16_s3_amd65.json", "Sampling cost at today's default on the AVX-512 AMD "
+                                       "host", BENCH_AMD65), "bench_tokb16_s3_amd65.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
                        "bench_default_amd47.json"),
                section(profile_flops, "profile_flops.json"),
