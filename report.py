@@ -246,6 +246,10 @@ CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC
                    "first version, c348156's, attention in bfloat16 too, took 1,947 s: RESULTS.md, \"Where the time goes\"). The "
                    "first row is the README's main job of sessions 28-54 (`python evlp.py` in session 28), the same config and seed on "
                    "the AVX2 host. ")
+MAIN_AMD65 = ("Today's default at seed 0 on the AVX-512 AMD host (AMD EPYC @ 2596 MHz), session 65: `python evlp.py "
+              "--name default_amd65` from scratch, with nothing else running. The README's main job is the same "
+              "config and seed on the AVX2 host (1,721 s, SR 0.169, tokenizer 27.69 dB): on the other kernels it is "
+              "another run, as another seed would be. ")
 BENCH_AMD65 = ("Session 65's bench on the AVX-512 AMD host at today's default config, with the weights of table 1's "
                "seed-3 EVLP RSFT trained on that host (`runs/table1_tokb16_s3_evlp_rsft` copied to "
                "`runs/tokb16_s3_amd65`; the section \"Table 1's seed 3 on both hosts\" in the README), timed as the "
@@ -2207,6 +2211,7 @@ def targets():
     again = load("pipeline_default_amd31.json")   # the same config and seed from scratch in session 31, another AMD host
     amd47, amp47, bench47 = (load(f"{n}_amd47.json") for n in ("pipeline_default", "pipeline_default_amp", "bench_default"))
     bench65 = load("bench_tokb16_s3_amd65.json")
+    amd65 = load("pipeline_default_amd65.json")
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2237,6 +2242,9 @@ def targets():
             ok(again["seconds"]["total"] <= 1200), "pipeline_default_amd31.json")] if again else []),
         *([("... on the Intel Xeon, session 23's default (peak LR 2e-3)", "<= 1200 s", f"{intel['seconds']['total']:.0f} s",
             ok(intel["seconds"]["total"] <= 1200), "pipeline_default_intel.json")] if intel else []),
+        *([(f"... today's default on the AMD EPYC @ 2596 MHz with AVX-512, session 65 (`{amd65['command']}`)", "<= 1200 s",
+            f"{amd65['seconds']['total']:.0f} s", ok(amd65["seconds"]["total"] <= 1200), "pipeline_default_amd65.json")]
+          if amd65 else []),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2420,6 +2428,8 @@ def report():
                sft_idm(),
                section(verify_words, "verify_words.json"),
                section(policy_words, "policy_words.json"),
+               section(lambda r: pipeline(r, "pipeline_default_amd65.json", "Today's main job on the AVX-512 AMD host",
+                                          MAIN_AMD65), "pipeline_default_amd65.json"),
                section(lambda r: bench(r, "bench_tokb16_s3_amd65.json", "Sampling cost at today's default on the AVX-512 AMD "
                                        "host", BENCH_AMD65), "bench_tokb16_s3_amd65.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
