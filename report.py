@@ -248,8 +248,14 @@ CPU_KINDS_INTRO = ("Session 47 was lent a third kind of 2-core host, an AMD EPYC
                    "the AVX2 host. ")
 MAIN_AMD65 = ("Today's default at seed 0 on the AVX-512 AMD host (AMD EPYC @ 2596 MHz), session 65: `python evlp.py "
               "--name default_amd65` from scratch, with nothing else running. The README's main job is the same "
-              "config and seed on the AVX2 host (1,721 s, SR 0.169, tokenizer 27.69 dB): on the other kernels it is "
-              "another run, as another seed would be. ")
+              "config and seed on the AVX2 host ({seconds:,.0f} s, SR {sr:.3f}, tokenizer {tok:.2f} dB): on the other "
+              "kernels it is another run, as another seed would be. ")
+
+
+def main_amd65_intro():
+    """MAIN_AMD65 with the AVX2 host's main job (pipeline_default.json) filled in."""
+    r = load("pipeline_default.json")
+    return MAIN_AMD65.format(seconds=r["seconds"]["total"], sr=r["eval"]["sr_mean"], tok=r["stages"]["tokenizer"]["psnr"])
 BENCH_AMD65 = ("Session 65's bench on the AVX-512 AMD host at today's default config, with the weights of table 1's "
                "seed-3 EVLP RSFT trained on that host (`runs/table1_tokb16_s3_evlp_rsft` copied to "
                "`runs/tokb16_s3_amd65`; the section \"Table 1's seed 3 on both hosts\" in the README), timed as the "
@@ -2429,7 +2435,7 @@ def report():
                section(verify_words, "verify_words.json"),
                section(policy_words, "policy_words.json"),
                section(lambda r: pipeline(r, "pipeline_default_amd65.json", "Today's main job on the AVX-512 AMD host",
-                                          MAIN_AMD65), "pipeline_default_amd65.json"),
+                                          main_amd65_intro()), "pipeline_default_amd65.json"),
                section(lambda r: bench(r, "bench_tokb16_s3_amd65.json", "Sampling cost at today's default on the AVX-512 AMD "
                                        "host", BENCH_AMD65), "bench_tokb16_s3_amd65.json"),
                section(lambda r: bench(r, "bench_default_amd47.json", "Sampling cost on the AVX-512 AMD host", BENCH_AMD47),
