@@ -1362,7 +1362,7 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
 
 TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since session 55: the tokenizer on 16 frames a step "
                  "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), seeds 0-1 in session 56 and seed 2 "
-                 "in session 57 on the AMD EPYC @ 2445 MHz, seed 3 in sessions 63-65 (each call alone on the machine). "
+                 "in session 57 on the AMD EPYC @ 2445 MHz, seed 3 in sessions 63-65, seed 4 in session 66 (each call alone on the machine). "
                  "Each seed's evlp_rsft and evlp_sft are the five-seed sections' runs reused whole (the table found finished "
                  "runs with their configs: default, tokb16_sft5200_sS_amd54 and their SFT-only controls "
                  "default_sft*_amd55; at seed 3 the ablation table's A_full and F_wo_rl, trained again in session 63 "
@@ -1374,8 +1374,11 @@ TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since s
                  "from visual_planner's. Its kernels give other numbers from one seed (tokenizer 27.35 dB against "
                  "27.29 on the AVX2 host; end_to_end 0.036 against session 45's 0.044, where seeds 0-2 repeated bit "
                  "for bit), so seed 3's paired differences also hold a change of host: the next section reruns "
-                 "evlp_rsft and evlp_sft at seed 3 there. One system and seed per call, seed after seed (`--seeds S "
-                 "--systems X`; resumable). A row's seconds are the stages it trained itself; some of seed 0's ran "
+                 "evlp_rsft and evlp_sft at seed 3 there. Seed 4's six systems ran in one call (`--seeds 4`) on the "
+                 "AVX-512 host, in a checkout without seed 4's A_full and F_wo_rl of the AVX2 host: evlp_rsft trained "
+                 "every stage from scratch (1,566 s) and the other five started from it as at seeds 0-2; the section "
+                 "\"Table 1's seed 4 on both hosts\" sets its evlp_rsft and evlp_sft beside the AVX2 host's. Seeds 0-3 "
+                 "ran one system and seed per call, seed after seed (`--seeds S --systems X`; resumable). A row's seconds are the stages it trained itself; some of seed 0's ran "
                  "beside the tests (visual_planner/seed0's 2,524 s most). ")
 
 
@@ -1429,13 +1432,15 @@ SUBGOAL_SPREAD = ("Each finished run of table 1 and the ablations at today's def
                   "own policy too: 1,142 s; its imagined next states 17.931711219131135 dB, the ablation row's to "
                   "every digit; SR 0.019 against the row's 0.020 with A_full's policy, pick / place 0.994 / 0.988 "
                   "against 0.998 / 0.990, its policy drawn from another seed as the fifth stage where A_full's is "
-                  "the sixth). Reading: RL only (Eq. 4 from the pretrained planner, no SFT) imagines one image "
+                  "the sixth); table 1's seed 4 and seed 3's visual planner in session 66 (AVX-512 AMD host; seed 3's "
+                  "evlp_rsft and evlp_sft directories there hold that host's rerun, not the table's rows, and are "
+                  "skipped). Reading: RL only (Eq. 4 from the pretrained planner, no SFT) imagines one image "
                   "whatever it sees at seeds 0-3 (std exactly 0; at seed 2 another image than at seeds 0, 1 and 3, "
                   "hence its other next-state PSNR) and nearly one at seed 4 (14 distinct of 16, std 0.033, a "
                   "third of any other one-pass planner's: one green-grey texture over the frame; its imagined next "
                   "states score 12.73 dB); every one-pass planner trained with SFT imagines 16 different ones (std "
                   "0.091-0.106), the ablations that fall (w/o En, Se, FDM) included; EVLP-AR only 12-13 of 16 and "
-                  "half the spread (std 0.047-0.054): its images vary less with the input. ")
+                  "half the spread (std 0.047-0.057): its images vary less with the input. ")
 
 
 def subgoal_spread(r):
@@ -1474,19 +1479,16 @@ TABLE1_S3_HOST = ("Table 1's seed 3 of EVLP RSFT and SFT trained again on the AV
                   "A_full and F_wo_rl). The same code, config and seed on two hosts: how far a change of kernels moves "
                   "one run. Reading: the policy repeats to every digit (pick / place), the planner does not: SR +0.005 "
                   "and +0.011, the oracle actor +0.042 and +0.036 (plan exact +0.07 and +0.08), as far as one seed "
-                  "from another (EVLP RSFT's SR std 0.009 and oracle actor's 0.016 over table 1's four seeds). "
+                  "from another (EVLP RSFT's SR std 0.009 and oracle actor's 0.016 over table 1's five seeds). "
                   "Against this host's EVLP RSFT, seed 3's other four systems are still below it (-0.093 to "
                   "-0.127) and EVLP SFT above it by 0.006 (below by 0.000 on the AVX2 host). ")
 
 
-def host_check(r, name, other="table1_tokb16.json", title="Table 1's seed 3 on both hosts", intro=TABLE1_S3_HOST):
-    """The same systems and seeds trained on two hosts (r: this host's table file, other: the table it repeats)."""
-    base = load(other)
-    out = [f"### {title}: `{r['command']} --seeds {','.join(map(str, r['seeds']))}` (`results/{name}`)",
-           f"{intro}Each cell: AVX2 host / AVX-512 host.", "",
+def host_check(title, command, name, intro, pairs):
+    """The same systems and seeds trained on two hosts: pairs of (run, AVX2 host's row, AVX-512 host's row)."""
+    out = [f"### {title}: `{command}` (`results/{name}`)", f"{intro}Each cell: AVX2 host / AVX-512 host.", "",
            header("run", "SR", "oracle-actor SR", "subgoal PSNR", "next-state PSNR", "plan exact", "pick", "place", "s")]
-    for k, v in sorted(r["runs"].items()):
-        b = base["runs"][k]
+    for k, b, v in pairs:
         both = lambda get, d=3: " / ".join(f(get(x), d) for x in (b, v))
         out.append(row(k, both(lambda x: x["sr_mean"]), both(lambda x: x["oracle_actor"]["sr_mean"]),
                        both(lambda x: x.get("psnr"), 2), both(lambda x: x["next_state"]["psnr"], 2),
@@ -1494,6 +1496,38 @@ def host_check(r, name, other="table1_tokb16.json", title="Table 1's seed 3 on b
                        both(lambda x: x["policy"]["pick_acc"]), both(lambda x: x["policy"]["place_acc"]),
                        both(lambda x: x["seconds"], 0)))
     return out
+
+
+def host_check_s3(r, name="table1_tokb16_s3_amd2596.json"):
+    """Seed 3: table 1's AVX2 rows (the ablations' A_full / F_wo_rl reused) against their rerun on the AVX-512 host."""
+    base = load("table1_tokb16.json")["runs"]
+    return host_check("Table 1's seed 3 on both hosts", f"{r['command']} --seeds {','.join(map(str, r['seeds']))}",
+                      name, TABLE1_S3_HOST, [(k, base[k], v) for k, v in sorted(r["runs"].items())])
+
+
+TABLE1_S4_HOST = ("Table 1's seed 4 of EVLP RSFT and SFT, trained on the AVX-512 AMD host (AMD EPYC @ 2596 MHz, "
+                  "session 66) from scratch, beside the AVX2 host's runs of the same config and seed (the ablation "
+                  "table's A_full and F_wo_rl: `python evlp.py --name default_s4_amd55 --seed 4` and its SFT-only "
+                  "control, session 55). Reading: as at seed 3 the planner moves about as far as from one seed to "
+                  "another: SR +0.007 and -0.001, the oracle actor +0.016 and +0.009, plan exact +0.027 and +0.023, "
+                  "next-state PSNR -0.75 and -0.70 dB; unlike seed 3 the policy moves too (pick / place 0.996 / "
+                  "0.986 against 1.000 / 0.992). Over both seeds and the seed-0 main jobs (plan exact 0.355 on this "
+                  "host against 0.336) this host's planners write the exact words more often at each of three seeds "
+                  "and imagine next states worse at each (20.22 against 20.86 dB at seed 0): a pattern three seeds "
+                  "cannot tell from chance. The AVX-512 run took 1,566 s against 1,855 s (tokenizer 63 against 120 s, "
+                  "SFT 851 against 898 s). ")
+
+
+def host_check_s4(r):
+    """Seed 4: the ablations' A_full / F_wo_rl (today's default and its SFT-only control, AVX2 host) against table 1's
+    evlp_rsft / evlp_sft trained from scratch on the AVX-512 host (r: table1_tokb16.json)."""
+    a, runs = load("ablations_tokb16.json")["runs"], r["runs"]
+    pairs = [(k, a[o], runs[k]) for k, o in (("evlp_rsft/seed4", "A_full/seed4"), ("evlp_sft/seed4", "F_wo_rl/seed4"))
+             if k in runs and o in a]
+    if not pairs:
+        return []
+    return host_check("Table 1's seed 4 on both hosts", "python evlp.py table1_tokb16 --seeds 4",
+                      "table1_tokb16.json", TABLE1_S4_HOST, pairs)
 
 
 def table1_runs_lr1e3():
@@ -2218,6 +2252,8 @@ def targets():
     amd47, amp47, bench47 = (load(f"{n}_amd47.json") for n in ("pipeline_default", "pipeline_default_amp", "bench_default"))
     bench65 = load("bench_tokb16_s3_amd65.json")
     amd65 = load("pipeline_default_amd65.json")
+    s4 = (load("table1_tokb16.json") or {"runs": {}})["runs"].get("evlp_rsft/seed4")   # trained from scratch there (session 66)
+    s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2251,6 +2287,9 @@ def targets():
         *([(f"... today's default on the AMD EPYC @ 2596 MHz with AVX-512, session 65 (`{amd65['command']}`)", "<= 1200 s",
             f"{amd65['seconds']['total']:.0f} s", ok(amd65["seconds"]["total"] <= 1200), "pipeline_default_amd65.json")]
           if amd65 else []),
+        *([("... there at seed 4, session 66: table 1's EVLP RSFT, the first system of `python evlp.py table1_tokb16 --seeds 4`, "
+            "every stage from scratch", "<= 1200 s", f"{s4['seconds']:.0f} s", ok(s4["seconds"] <= 1200), "table1_tokb16.json")]
+          if s4 else []),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2361,7 +2400,8 @@ def report():
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
              section(lambda r: table1(r, "table1_tokb16.json", "Table 1 at today's default", TABLE1_TOKB16)
                      + [""] + against_before(r, table1_runs_lr1e3()), "table1_tokb16.json"),
-             section(lambda r: host_check(r, "table1_tokb16_s3_amd2596.json"), "table1_tokb16_s3_amd2596.json"),
+             section(host_check_s3, "table1_tokb16_s3_amd2596.json"),
+             section(host_check_s4, "table1_tokb16.json"),
              section(lambda r: ablations(r, "ablations_tokb16.json", "Ablations at today's default", ABLATIONS_TOKB16)
                      + [""] + against_before(r, ablation_runs_lr1e3(), "A_full",
                                              "the five-seed ablations below"), "ablations_tokb16.json"),

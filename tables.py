@@ -354,12 +354,16 @@ def subgoal_spreads(table_names=("table1_tokb16", "ablations_tokb16"), n=16, out
     res.update({"command": _command("subgoal_spread", out_path), "n_inputs": n})
     runs = res.setdefault("runs", {})
     for table in table_names:
-        for key in json.load(open(f"results/{table}.json"))["runs"]:
+        for key, table_row in json.load(open(f"results/{table}.json"))["runs"].items():
             system, seed = key.split("/seed")
             name = f"{table}_s{seed}_{system}"
             if f"{table}/{key}" in runs or not _finished(name):
                 continue
-            cfg = config_from_dict(json.load(open(os.path.join("runs", name, "metrics.json")))["config"])
+            m = json.load(open(os.path.join("runs", name, "metrics.json")))
+            if m["eval"]["sr_mean"] != table_row["sr_mean"]:   # the directory holds another run (trained again elsewhere)
+                print(f"{table}/{key}: runs/{name} is not the run of the table's row (its SR differs); skipped")
+                continue
+            cfg = config_from_dict(m["config"])
             if not cfg.generate or cfg.policy == "instruction":   # no subgoal images to compare
                 continue
             _, _, (tok, _, planner, _) = load_run(name, until="planner")
