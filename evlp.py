@@ -2171,6 +2171,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     metrics, _ = pipeline(cfg)
     if dist_world() > 1:
+        # rank 0 evaluates alone; the others wait for it, so every rank leaves the group together (rank 1
+        # destroying it mid-evaluation aborted in gloo's teardown once, in a CI run of session 66)
+        _barrier()
         torch.distributed.destroy_process_group()
         if int(os.environ["RANK"]) > 0:
             return metrics
