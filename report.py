@@ -1508,14 +1508,18 @@ def host_check_s3(r, name="table1_tokb16_s3_amd2596.json"):
 TABLE1_S4_HOST = ("Table 1's seed 4 of EVLP RSFT and SFT, trained on the AVX-512 AMD host (AMD EPYC @ 2596 MHz, "
                   "session 66) from scratch, beside the AVX2 host's runs of the same config and seed (the ablation "
                   "table's A_full and F_wo_rl: `python evlp.py --name default_s4_amd55 --seed 4` and its SFT-only "
-                  "control, session 55). Reading: as at seed 3 the planner moves about as far as from one seed to "
-                  "another: SR +0.007 and -0.001, the oracle actor +0.016 and +0.009, plan exact +0.027 and +0.023, "
-                  "next-state PSNR -0.75 and -0.70 dB; unlike seed 3 the policy moves too (pick / place 0.996 / "
-                  "0.986 against 1.000 / 0.992). Over both seeds and the seed-0 main jobs (plan exact 0.355 on this "
-                  "host against 0.336) this host's planners write the exact words more often at each of three seeds "
-                  "and imagine next states worse at each (20.22 against 20.86 dB at seed 0): a pattern three seeds "
-                  "cannot tell from chance. The AVX-512 run took 1,566 s against 1,855 s (tokenizer 63 against 120 s, "
-                  "SFT 851 against 898 s). ")
+                  "control, session 55); first, seed 0's main job on each host (`python evlp.py`, table 1's seed-0 "
+                  "row, and `python evlp.py --name default_amd65`, session 65, its words executed by the oracle actor "
+                  "in session 66: `python experiments/oracle_actor.py --runs default_amd65 --out "
+                  "results/oracle_actor_amd66.json`). Reading: as at seed 3 the planner moves about as far as from "
+                  "one seed to another: at seed 4 SR +0.007 and -0.001, the oracle actor +0.016 and +0.009, plan "
+                  "exact +0.027 and +0.023, next-state PSNR -0.75 and -0.70 dB; at seed 0 SR -0.006, the oracle actor "
+                  "-0.005, plan exact +0.020, next-state -0.64 dB. Unlike seed 3 the policy moves too (pick / place "
+                  "at seed 4 0.996 / 0.986 against 1.000 / 0.992). At each of seeds 0, 3 and 4 this host's planners "
+                  "write the exact held-out words more often and imagine next states worse, but their words do not "
+                  "execute better at each (the oracle actor lower at seed 0): three seeds cannot tell a host effect "
+                  "from chance. Seed 4's AVX-512 run took 1,566 s against 1,855 s (tokenizer 63 against 120 s, SFT "
+                  "851 against 898 s), seed 0's 1,756 against 1,723 s: the VMs' speed drifts as much. ")
 
 
 def host_check_s4(r):
@@ -1526,7 +1530,14 @@ def host_check_s4(r):
              if k in runs and o in a]
     if not pairs:
         return []
-    return host_check("Table 1's seed 4 on both hosts", "python evlp.py table1_tokb16 --seeds 4",
+    main65, oracle = load("pipeline_default_amd65.json"), (load("oracle_actor_amd66.json") or {}).get("runs", {})
+    if main65 and "default_amd65" in oracle:   # seed 0: the main job on each host, as a table row
+        last, pol = main65["stages"]["planner_rsft"], main65["stages"]["policy_multimodal"]
+        row0 = {"sr_mean": main65["eval"]["sr_mean"], "oracle_actor": oracle["default_amd65"]["oracle_actor"],
+                "psnr": main65["eval"]["psnr"], "next_state": {"psnr": last["fdm_psnr"]}, "plan_exact": last["plan_exact"],
+                "policy": pol, "seconds": main65["seconds"]["total"]}
+        pairs.insert(0, ("evlp_rsft/seed0 (main jobs)", runs["evlp_rsft/seed0"], row0))
+    return host_check("Table 1's seeds 0 and 4 on both hosts", "python evlp.py table1_tokb16 --seeds 4",
                       "table1_tokb16.json", TABLE1_S4_HOST, pairs)
 
 
