@@ -1508,18 +1508,20 @@ def host_check_s3(r, name="table1_tokb16_s3_amd2596.json"):
 TABLE1_S4_HOST = ("Table 1's seed 4 of EVLP RSFT and SFT, trained on the AVX-512 AMD host (AMD EPYC @ 2596 MHz, "
                   "session 66) from scratch, beside the AVX2 host's runs of the same config and seed (the ablation "
                   "table's A_full and F_wo_rl: `python evlp.py --name default_s4_amd55 --seed 4` and its SFT-only "
-                  "control, session 55); first, seed 0's main job on each host (`python evlp.py`, table 1's seed-0 "
-                  "row, and `python evlp.py --name default_amd65`, session 65, its words executed by the oracle actor "
-                  "in session 66: `python experiments/oracle_actor.py --runs default_amd65 --out "
-                  "results/oracle_actor_amd66.json`). Reading: as at seed 3 the planner moves about as far as from "
-                  "one seed to another: at seed 4 SR +0.007 and -0.001, the oracle actor +0.016 and +0.009, plan "
-                  "exact +0.027 and +0.023, next-state PSNR -0.75 and -0.70 dB; at seed 0 SR -0.006, the oracle actor "
-                  "-0.005, plan exact +0.020, next-state -0.64 dB. Unlike seed 3 the policy moves too (pick / place "
-                  "at seed 4 0.996 / 0.986 against 1.000 / 0.992). At each of seeds 0, 3 and 4 this host's planners "
-                  "write the exact held-out words more often and imagine next states worse, but their words do not "
-                  "execute better at each (the oracle actor lower at seed 0): three seeds cannot tell a host effect "
-                  "from chance. Seed 4's AVX-512 run took 1,566 s against 1,855 s (tokenizer 63 against 120 s, SFT "
-                  "851 against 898 s), seed 0's 1,756 against 1,723 s: the VMs' speed drifts as much. ")
+                  "control, session 55); first, seeds 0 and 1 of today's default on each host: table 1's EVLP RSFT "
+                  "rows (`python evlp.py` and `tokb16_sft5200_s1_amd54`, reused whole) against `python evlp.py --name "
+                  "default_amd65` (session 65) and `python evlp.py --name default_s1_amd66 --seed 1` (session 66, "
+                  "alone on the machine), their words executed by the oracle actor in session 66 (`python "
+                  "experiments/oracle_actor.py --runs R --out results/oracle_actor_amd66.json`). Reading: a change "
+                  "of host moves a run as far as a change of seed, in either direction. At seed 4 SR +0.007 and "
+                  "-0.001, the oracle actor +0.016 and +0.009, plan exact +0.027 and +0.023, next-state PSNR -0.75 "
+                  "and -0.70 dB; at seed 0 SR -0.006, the oracle actor -0.005, plan exact +0.020, next-state -0.64 "
+                  "dB; at seed 1 the other way and further: SR -0.028 (0.145, below each of table 1's five EVLP "
+                  "RSFT rows), the oracle actor -0.033, plan exact -0.06, next-state +1.36 dB. Over seeds 0, 1, 3 "
+                  "and 4 EVLP RSFT gets 0.158 on the AVX-512 host against 0.164 on the AVX2 host. The policy "
+                  "repeats to every digit at seed 3 only. Seconds: seed 4's AVX-512 run took 1,566 s against 1,855 "
+                  "s (tokenizer 63 against 120 s, SFT 851 against 898 s), seed 0's 1,756 against 1,723 s; seed 1's "
+                  "AVX2 row counts only the stages it trained itself. ")
 
 
 def host_check_s4(r):
@@ -1530,15 +1532,18 @@ def host_check_s4(r):
              if k in runs and o in a]
     if not pairs:
         return []
-    main65, oracle = load("pipeline_default_amd65.json"), (load("oracle_actor_amd66.json") or {}).get("runs", {})
-    if main65 and "default_amd65" in oracle:   # seed 0: the main job on each host, as a table row
-        last, pol = main65["stages"]["planner_rsft"], main65["stages"]["policy_multimodal"]
-        row0 = {"sr_mean": main65["eval"]["sr_mean"], "oracle_actor": oracle["default_amd65"]["oracle_actor"],
-                "psnr": main65["eval"]["psnr"], "next_state": {"psnr": last["fdm_psnr"]}, "plan_exact": last["plan_exact"],
-                "policy": pol, "seconds": main65["seconds"]["total"]}
-        pairs.insert(0, ("evlp_rsft/seed0 (main jobs)", runs["evlp_rsft/seed0"], row0))
-    return host_check("Table 1's seeds 0 and 4 on both hosts", "python evlp.py table1_tokb16 --seeds 4",
-                      "table1_tokb16.json", TABLE1_S4_HOST, pairs)
+    oracle = (load("oracle_actor_amd66.json") or {}).get("runs", {})
+    mains = [(seed, run, load(f"pipeline_{run}.json")) for seed, run in ((0, "default_amd65"), (1, "default_s1_amd66"))]
+    mains = [(seed, run, m) for seed, run, m in mains if m and run in oracle]
+    for seed, run, m in reversed(mains):   # seeds 0 and 1: `python evlp.py` on the AVX-512 host, as a table row
+        last = m["stages"]["planner_rsft"]
+        row = {"sr_mean": m["eval"]["sr_mean"], "oracle_actor": oracle[run]["oracle_actor"], "psnr": m["eval"]["psnr"],
+               "next_state": {"psnr": last["fdm_psnr"]}, "plan_exact": last["plan_exact"],
+               "policy": m["stages"]["policy_multimodal"], "seconds": m["seconds"]["total"]}
+        pairs.insert(0, (f"evlp_rsft/seed{seed} (`{run}`)", runs[f"evlp_rsft/seed{seed}"], row))
+    seeds = ", ".join([*(str(seed) for seed, *_ in mains), "4"])
+    return host_check(f"Table 1's seed{'s' * bool(mains)} {seeds} on both hosts",
+                      "python evlp.py table1_tokb16 --seeds 4", "table1_tokb16.json", TABLE1_S4_HOST, pairs)
 
 
 def table1_runs_lr1e3():
@@ -2265,6 +2270,7 @@ def targets():
     amd65 = load("pipeline_default_amd65.json")
     s4 = (load("table1_tokb16.json") or {"runs": {}})["runs"].get("evlp_rsft/seed4")   # trained from scratch there (session 66)
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
+    s1_66 = load("pipeline_default_s1_amd66.json")
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2301,6 +2307,8 @@ def targets():
         *([("... there at seed 4, session 66: table 1's EVLP RSFT, the first system of `python evlp.py table1_tokb16 --seeds 4`, "
             "every stage from scratch", "<= 1200 s", f"{s4['seconds']:.0f} s", ok(s4["seconds"] <= 1200), "table1_tokb16.json")]
           if s4 else []),
+        *([(f"... there at seed 1, session 66 (`{s1_66['command']}`)", "<= 1200 s", f"{s1_66['seconds']['total']:.0f} s",
+            ok(s1_66["seconds"]["total"] <= 1200), "pipeline_default_s1_amd66.json")] if s1_66 else []),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
