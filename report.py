@@ -256,6 +256,8 @@ def main_amd65_intro():
     """MAIN_AMD65 with the AVX2 host's main job (pipeline_default.json) filled in."""
     r = load("pipeline_default.json")
     return MAIN_AMD65.format(seconds=r["seconds"]["total"], sr=r["eval"]["sr_mean"], tok=r["stages"]["tokenizer"]["psnr"])
+
+
 BENCH_AMD65 = ("Session 65's bench on the AVX-512 AMD host at today's default config, with the weights of table 1's "
                "seed-3 EVLP RSFT trained on that host (`runs/table1_tokb16_s3_evlp_rsft` copied to "
                "`runs/tokb16_s3_amd65`; the section \"Table 1's seed 3 on both hosts\" in the README), timed as the "
@@ -1362,7 +1364,8 @@ TABLE1_FIVE = ("Session 45 trained seeds 3 and 4 of table 1's other systems (`py
 
 TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since session 55: the tokenizer on 16 frames a step "
                  "and 5,200 SFT steps; `TABLES[\"table1_tokb16\"]` in tables.py), seeds 0-1 in session 56 and seed 2 "
-                 "in session 57 on the AMD EPYC @ 2445 MHz, seed 3 in sessions 63-65, seed 4 in session 66 (each call alone on the machine). "
+                 "in session 57 on the AMD EPYC @ 2445 MHz, seed 3 in sessions 63-65, seed 4 in session 66 (each call "
+                 "alone on the machine). "
                  "Each seed's evlp_rsft and evlp_sft are the five-seed sections' runs reused whole (the table found finished "
                  "runs with their configs: default, tokb16_sft5200_sS_amd54 and their SFT-only controls "
                  "default_sft*_amd55; at seed 3 the ablation table's A_full and F_wo_rl, trained again in session 63 "
@@ -1377,9 +1380,10 @@ TABLE1_TOKB16 = ("The paper's table 1 systems at today's default config (since s
                  "evlp_rsft and evlp_sft at seed 3 there. Seed 4's six systems ran in one call (`--seeds 4`) on the "
                  "AVX-512 host, in a checkout without seed 4's A_full and F_wo_rl of the AVX2 host: evlp_rsft trained "
                  "every stage from scratch (1,566 s) and the other five started from it as at seeds 0-2; the section "
-                 "\"Table 1's seed 4 on both hosts\" sets its evlp_rsft and evlp_sft beside the AVX2 host's. Seeds 0-3 "
-                 "ran one system and seed per call, seed after seed (`--seeds S --systems X`; resumable). A row's seconds are the stages it trained itself; some of seed 0's ran "
-                 "beside the tests (visual_planner/seed0's 2,524 s most). ")
+                 "\"Table 1's seeds 0, 1, 4 on both hosts\" sets its evlp_rsft and evlp_sft beside the AVX2 host's. "
+                 "Seeds 0-3 ran one system and seed per call, seed after seed (`--seeds S --systems X`; resumable). "
+                 "A row's seconds are the stages it trained itself; some of seed 0's ran beside the tests "
+                 "(visual_planner/seed0's 2,524 s most). ")
 
 
 ABLATIONS_TOKB16 = ("The paper's table 3 ablations at today's default config (`TABLES[\"ablations_tokb16\"]` in "
