@@ -1550,6 +1550,80 @@ def host_check_s4(r):
                       "python evlp.py table1_tokb16 --seeds 4", "table1_tokb16.json", TABLE1_S4_HOST, pairs)
 
 
+AMP_TODAY_INTRO = (
+    "Session 67, on the AVX-512 AMD host (AMD EPYC @ 2596 MHz, with AVX-512 BF16), trained today's default with `--amp "
+    "true` (bfloat16 autocast in the training steps, weights and attention float32; not in the paper, not the "
+    "default) at seeds 0, 1 and 4, one run after the other with nothing else running (`python evlp.py --name "
+    "default_amp_amd67 --amp true`, `python evlp.py --name default_amp_sS_amd67 --amp true --seed S`), and executed "
+    "their words by the oracle actor (`python experiments/oracle_actor.py --runs <runs> --out "
+    "results/oracle_actor_amd67.json`). Beside each, the same seed in float32 on this host: `default_amd65` (session "
+    "65), `default_s1_amd66` and table 1's EVLP RSFT at seed 4 (session 66; the table file keeps only its total "
+    "seconds). Reading: the three autocast runs are the first of today's default to finish within the 20-minute "
+    "target (954-1,014 s against 1,538-1,756 s in float32), and SR moves within the seeds' spread, as at session "
+    "27-54's default (sessions 47-48). The float32 runs ran in other sessions, so their stage speed-ups below include "
+    "the VM's drift.")
+AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67"),
+             (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67"),
+             (4, None, "default_amp_s4_amd67", "amp_sft6200_s4_amd67"))
+# seed, float32 run (None: table 1's evlp_rsft/seed4), `--amp true`, `--amp true --sft_steps 6200` (all AVX-512)
+AMP_LABELS = ("float32", "`--amp true`", "`--amp true --sft_steps 6200`")
+TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "planner_pretrain"), ("SFT", "planner_sft"),
+         ("RSFT", "planner_rsft"), ("policy", "policy_multimodal"), ("eval", "eval"))
+
+
+def _amp_cells(name, r, oracle):
+    """One AVX-512 run of today's default as the amp table's cells: a pipeline file or table 1's row."""
+    if "stages" in r:   # results/pipeline_<run>.json
+        return dict(name=f"`{name}`", seconds=r["seconds"], sr=r["eval"]["sr_mean"], low=min(r["eval"]["sr_family"].values()),
+                    oracle=oracle[name]["oracle_actor"]["sr_mean"], exact=r["stages"]["planner_rsft"]["plan_exact"],
+                    psnr=r["eval"]["psnr"], tok=r["stages"]["tokenizer"]["psnr"])
+    return dict(name=name, seconds={"total": r["seconds"]}, sr=r["sr_mean"], low=min(r["sr_family"].values()),
+                oracle=r["oracle_actor"]["sr_mean"], exact=r["plan_exact"], psnr=r["psnr"], tok=None)
+
+
+def amp_today():
+    """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (session 67); with autocast
+    also with the time it saves given to SFT steps, where those runs have finished."""
+    oracle = {**(load("oracle_actor_amd66.json") or {}).get("runs", {}),
+              **(load("oracle_actor_amd67.json") or {}).get("runs", {})}
+    t1 = load("table1_tokb16.json")["runs"]
+    seeds = []   # (seed, [cells per variant])
+    for seed, *names in AMP_TODAY:
+        names[0] = names[0] or f"evlp_rsft/seed{seed}"
+        files = [t1.get(n) if "/" in n else load(f"pipeline_{n}.json") for n in names]
+        have = [i for i, (n, r) in enumerate(zip(names, files)) if r is not None and ("/" in n or n in oracle)]
+        seeds.append((seed, [_amp_cells(n, r, oracle) if i in have else None for i, (n, r) in enumerate(zip(names, files))]))
+    if not all(c[0] and c[1] for _, c in seeds):
+        return []
+    variants = [i for i in range(len(AMP_LABELS)) if all(c[i] for _, c in seeds)]
+    out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{"
+           + ",".join(c[i]["name"].strip("`") for _, c in seeds for i in variants[1:]) + "}.json`, "
+           "`results/oracle_actor_amd67.json`)", AMP_TODAY_INTRO, "",
+           header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
+                  "subgoal PSNR", "lowest family", "SR", "oracle-actor SR")]
+    for seed, cells in seeds:
+        for i in variants:
+            c = cells[i]
+            out.append(row(c["name"], seed, AMP_LABELS[i], f(c["seconds"]["total"], 0),
+                           *(f(c["seconds"].get(s), 0) for _, s in TIMED), f(c["tok"], 2), f(c["exact"]),
+                           f(c["psnr"], 2), f(c["low"], 2), f(c["sr"]), f(c["oracle"])))
+    timed = [c for _, c in seeds if "planner_sft" in c[0]["seconds"]]
+    speed = ", ".join(f"{k} {sum(c[0]['seconds'][s] for c in timed) / sum(c[1]['seconds'][s] for c in timed):.2f}x"
+                      for k, s in TIMED)
+    diff = lambda key, i, j: ", ".join(f"{c[i][key] - c[j][key]:+.3f}" for _, c in seeds)
+    mean = lambda key, i: statistics.mean(c[i][key] for _, c in seeds)
+    totals = lambda i: ", ".join(f(c[i]["seconds"]["total"], 0) for _, c in seeds)
+    out += ["", f"At seeds {', '.join(str(s) for s, _ in seeds)}, autocast minus float32: SR {diff('sr', 1, 0)} (mean "
+            f"{mean('sr', 1):.3f} against {mean('sr', 0):.3f}), oracle actor {diff('oracle', 1, 0)}, plan exact "
+            f"{diff('exact', 1, 0)}. Seconds in all with autocast {totals(1)} (target 1,200) against {totals(0)}; each "
+            f"stage's speed-up where float32 timed its stages: {speed}."]
+    if 2 in variants:
+        out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200: SR "
+                    f"{diff('sr', 2, 1)} (mean {mean('sr', 2):.3f}), oracle actor {diff('oracle', 2, 1)}, plan exact "
+                    f"{diff('exact', 2, 1)}; seconds in all {totals(2)}.")
+    return out
+
+
 def table1_runs_lr1e3():
     """Table 1's runs at session 27-54's default, seeds 0-4 ("system/seedS" -> row): seeds 0-2 and the other systems' seeds 3-4
     from the two table-1 files, EVLP RSFT / SFT at seeds 3-4 from the ablation file (A_full / F_wo_rl), or None."""
@@ -2275,6 +2349,8 @@ def targets():
     s4 = (load("table1_tokb16.json") or {"runs": {}})["runs"].get("evlp_rsft/seed4")   # trained from scratch there (session 66)
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     s1_66 = load("pipeline_default_s1_amd66.json")
+    amp67, sft67 = ([load(f"pipeline_{names[i]}.json") for names in AMP_TODAY] for i in (2, 3))   # autocast there, session 67
+    amp67, sft67 = (runs if all(runs) else [] for runs in (amp67, sft67))   # ... and with 6,200 SFT steps
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2313,6 +2389,14 @@ def targets():
           if s4 else []),
         *([(f"... there at seed 1, session 66 (`{s1_66['command']}`)", "<= 1200 s", f"{s1_66['seconds']['total']:.0f} s",
             ok(s1_66["seconds"]["total"] <= 1200), "pipeline_default_s1_amd66.json")] if s1_66 else []),
+        *([("... there with bfloat16 autocast at seeds 0, 1, 4, session 67 (`python evlp.py --name default_amp_amd67 --amp "
+            "true`; `--name default_amp_sS_amd67 --seed S` at S = 1, 4; not the default)", "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in amp67),
+            ok(max(r["seconds"]["total"] for r in amp67) <= 1200), "pipeline_default_amp_{amd67,s1_amd67,s4_amd67}.json")]
+          if amp67 else []),
+        *([("... and with the time it saves given to SFT, 6,200 steps (`... --amp true --sft_steps 6200`, session 67)",
+            "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in sft67),
+            ok(max(r["seconds"]["total"] for r in sft67) <= 1200), "pipeline_amp_sft6200_{amd67,s1_amd67,s4_amd67}.json")]
+          if sft67 else []),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2355,6 +2439,16 @@ def targets():
             "(same)", f"{pm([e['sr_mean'] for e in amp_sr])} (lowest family {min(min(e['sr_family'].values()) for e in amp_sr):.2f})",
             ok(min(e["sr_mean"] for e in amp_sr) >= 0.9), "pipeline_default_amp_{amd47,s1_amd48,s2_amd48}.json")]
           if len(amp_sr) == 3 else []),
+        *([("... today's default with bfloat16 autocast at seeds 0, 1, 4 on the AVX-512 AMD host, session 67", "(same)",
+            f"{pm([r['eval']['sr_mean'] for r in amp67])} (lowest family "
+            f"{min(min(r['eval']['sr_family'].values()) for r in amp67):.2f})",
+            ok(min(r["eval"]["sr_mean"] for r in amp67) >= 0.9), "pipeline_default_amp_{amd67,s1_amd67,s4_amd67}.json")]
+          if amp67 else []),
+        *([("... and with 6,200 SFT steps (`--amp true --sft_steps 6200`) at seeds 0, 1, 4, session 67", "(same)",
+            f"{pm([r['eval']['sr_mean'] for r in sft67])} (lowest family "
+            f"{min(min(r['eval']['sr_family'].values()) for r in sft67):.2f})",
+            ok(min(r["eval"]["sr_mean"] for r in sft67) >= 0.9), "pipeline_amp_sft6200_{amd67,s1_amd67,s4_amd67}.json")]
+          if sft67 else []),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
@@ -2425,6 +2519,7 @@ def report():
                      + [""] + against_before(r, table1_runs_lr1e3()), "table1_tokb16.json"),
              section(host_check_s3, "table1_tokb16_s3_amd2596.json"),
              section(host_check_s4, "table1_tokb16.json"),
+             amp_today(),
              section(lambda r: ablations(r, "ablations_tokb16.json", "Ablations at today's default", ABLATIONS_TOKB16)
                      + [""] + against_before(r, ablation_runs_lr1e3(), "A_full",
                                              "the five-seed ablations below"), "ablations_tokb16.json"),

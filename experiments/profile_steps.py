@@ -1,5 +1,5 @@
-"""python experiments/profile_steps.py [--only flops|threads [--run r]] [--out FILE]: where a training step's time
-goes, and the speed levers tried on it.
+"""python experiments/profile_steps.py [--only flops|threads [--run r]] [--amp] [--out FILE]: where a training
+step's time goes, and the speed levers tried on it.
 
 Times (2 threads, untrained weights at the default config, real demo frames from envs.collect) a tokenizer step
 (batch 64) and an SFT step (batch 24) with their top torch.profiler ops; the attention of one SFT layer with
@@ -10,7 +10,8 @@ AVX-512 BF16). Writes results/profile_steps.json.
 `--only flops` instead: each pipeline stage's training step at its own batch (on run r's weights and demos where
 given), its FLOPs counted by torch.utils.flop_counter (forward + backward) against its time, beside a 1024 x 1024
 matmul's rate (what the CPU gives, the best of 5 rounds), and the FLOPs of the whole default schedule: is a stage
-compute-bound, and what would the 20-minute target need?
+compute-bound, and what would the 20-minute target need? With `--amp`, each step also under bfloat16 autocast, in
+alternating rounds with the float32 step: the speed-up `--amp true` gives each stage, free of the VM's drift.
 
 `--only threads --run r`: the SFT stage's step (the pipeline's own train_planner loop, on run r's pretrained planner
 and demos) in one process at 1 and at 2 threads, and under `torchrun --nproc_per_node=2` with one thread per rank
@@ -53,11 +54,12 @@ def top_ops(fn, n=6):
     return {e.key: round(e.self_cpu_time_total / total, 3) for e in ops[:n]}
 
 
-def train_step(module, loss_fn):
+def train_step(module, loss_fn, amp=False):
     opt = torch.optim.AdamW([p for p in module.parameters() if p.requires_grad], 1e-3)
 
     def step():
-        loss = loss_fn()
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):   # as evlp._loop with --amp true
+            loss = loss_fn()
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -79,10 +81,11 @@ def flops_of(fn):
     return counter.get_total_flops()
 
 
-def stage_flops(cfg, D, tok, sem, model=None, pol=None):
+def stage_flops(cfg, D, tok, sem, model=None, pol=None, amp=False):
     """Per pipeline stage: GFLOP per training step, seconds per step, GFLOP/s, and the stage's GFLOP over its
     default steps; plus a 1024 x 1024 float32 matmul's GFLOP/s on the same threads. model / pol: a finished run's
-    planner and policy to time (the RSFT reward's cost depends on the images it scores), else untrained ones."""
+    planner and policy to time (the RSFT reward's cost depends on the images it scores), else untrained ones.
+    amp: each step also under bfloat16 autocast, the two timed in alternating rounds (`step_s_amp`)."""
     a, b_ = torch.randn(1024, 1024), torch.randn(1024, 1024)
     best = min(seconds(lambda: a @ b_, n=10) for _ in range(5))   # the best of 5 rounds: what the CPU gives at most
     out = {"matmul_1024_gflops_per_s": 2 * 1024 ** 3 / best / 1e9, "stages": {}}
@@ -104,9 +107,17 @@ def stage_flops(cfg, D, tok, sem, model=None, pol=None):
         "policy_multimodal": (pol, lambda: evlp.policy_loss(pol, b, cfg.goal_dropout), cfg.policy_steps, cfg.batch)}
     for name, (module, loss_fn, n_steps, batch) in steps.items():
         step = train_step(module, loss_fn)
-        gflop, sec = flops_of(step) / 1e9, seconds(step, n=5, warm=2)
+        gflop = flops_of(step) / 1e9
+        if amp:   # the best of 3 alternating rounds each, so both see the same minutes of the VM
+            fast = train_step(module, loss_fn, amp=True)
+            rounds = [(seconds(step, n=5, warm=2), seconds(fast, n=5, warm=2)) for _ in range(3)]
+            sec, sec_amp = min(r[0] for r in rounds), min(r[1] for r in rounds)
+        else:
+            sec = seconds(step, n=5, warm=2)
         out["stages"][name] = {"batch": batch, "gflop_per_step": gflop, "step_s": sec, "gflops_per_s": gflop / sec,
                                "steps": n_steps, "stage_gflop": gflop * n_steps}
+        if amp:
+            out["stages"][name].update(step_s_amp=sec_amp, amp_speedup=sec / sec_amp)
     out["schedule_gflop"] = sum(v["stage_gflop"] for v in out["stages"].values())
     out["schedule_s_at_matmul_rate"] = out["schedule_gflop"] / out["matmul_1024_gflops_per_s"]
     return out
@@ -145,6 +156,7 @@ def main():
     ap.add_argument("--out", default="results/profile_steps.json")
     ap.add_argument("--only", default="", choices=["", "flops", "threads", "threads_child"],
                     help="flops: the per-stage FLOP rates instead; threads: the SFT step at 1 / 2 threads and 2 ranks")
+    ap.add_argument("--amp", action="store_true", help="with --only flops: also time each step under bfloat16 autocast")
     ap.add_argument("--run", default="", help="with --only flops: time the planner and policy steps on this finished "
                     "run's weights (demos, tokenizer and encoder too); with --only threads: the run to train on")
     args = ap.parse_args()
@@ -179,7 +191,7 @@ def main():
             D = evlp.batch_of(D, torch.randperm(len(D["x_t"]), generator=torch.Generator().manual_seed(0))[:256])
             res["run"] = args.run
         D = evlp.add_image_targets(D, tok.eval().requires_grad_(False), cfg)
-        res["flops"] = stage_flops(cfg, D, tok, sem, model, pol)
+        res["flops"] = stage_flops(cfg, D, tok, sem, model, pol, amp=args.amp)
         os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
         json.dump(res, open(args.out, "w"), indent=1)
         print(json.dumps(res, indent=1))
