@@ -1553,15 +1553,23 @@ def host_check_s4(r):
 AMP_TODAY_INTRO = (
     "Session 67, on the AVX-512 AMD host (AMD EPYC @ 2596 MHz, with AVX-512 BF16), trained today's default with `--amp "
     "true` (bfloat16 autocast in the training steps, weights and attention float32; not in the paper, not the "
-    "default) at seeds 0, 1 and 4, one run after the other with nothing else running (`python evlp.py --name "
-    "default_amp_amd67 --amp true`, `python evlp.py --name default_amp_sS_amd67 --amp true --seed S`), and executed "
-    "their words by the oracle actor (`python experiments/oracle_actor.py --runs <runs> --out "
-    "results/oracle_actor_amd67.json`). Beside each, the same seed in float32 on this host: `default_amd65` (session "
-    "65), `default_s1_amd66` and table 1's EVLP RSFT at seed 4 (session 66; the table file keeps only its total "
-    "seconds). Reading: the three autocast runs are the first of today's default to finish within the 20-minute "
-    "target (954-1,014 s against 1,538-1,756 s in float32), and SR moves within the seeds' spread, as at session "
-    "27-54's default (sessions 47-48). The float32 runs ran in other sessions, so their stage speed-ups below include "
-    "the VM's drift.")
+    "default) at seeds 0, 1 and 4 (`python evlp.py --name default_amp_amd67 --amp true`, `python evlp.py --name "
+    "default_amp_sS_amd67 --amp true --seed S`), then gave the time it saves to SFT, 6,200 steps against 5,200 "
+    "(`python evlp.py --name amp_sft6200_amd67 --amp true --sft_steps 6200`, `... --name amp_sft6200_sS_amd67 ... "
+    "--seed S`), one run after the other with nothing else running, and executed each run's words by the oracle actor "
+    "(`python experiments/oracle_actor.py --runs <runs> --out results/oracle_actor_amd67.json`). Beside them, the same "
+    "seed in float32 on this host: `default_amd65` (session 65), `default_s1_amd66` and table 1's EVLP RSFT at seed 4 "
+    "(session 66; the table file keeps only its total seconds). Reading: the autocast runs are the first of today's "
+    "default to finish within the 20-minute target (954-1,014 s against 1,538-1,756 s in float32), and their SR moves "
+    "within the seeds' spread, as at session 27-54's default (sessions 47-48). The float32 runs ran in other sessions, "
+    "but the drift-free control below gives SFT, half the float32 run's time, the speed-up the runs show (1.66x in "
+    "both), and the other stages 1.20-1.59x against the runs' 1.37-2.00x (the rest is the VM's drift). With "
+    "6,200 SFT steps the runs still finish within the target, with under 5% to spare in an hour when seed 0's "
+    "tokenizer stage, identical to the 5,200-step run's, took 64 s against 47 s; the words gain where they had room "
+    "(oracle actor 0.198-0.199 at each seed against 0.164-0.199) and SR is 0.180 +- 0.003 against 0.167 +- 0.023 "
+    "with autocast at 5,200 steps and 0.157 in float32, but below at seed 0 (-0.017): three seeds, the direction of "
+    "the budget bullet (more SFT steps raise SR), not yet a result. Neither is the default: autocast is fast only on "
+    "CPUs with bfloat16 units (the AVX2 host has none), and the 6,200 steps leave no room for a slow hour.")
 AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67"),
              (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67"),
              (4, None, "default_amp_s4_amd67", "amp_sft6200_s4_amd67"))
@@ -1617,6 +1625,12 @@ def amp_today():
             f"{mean('sr', 1):.3f} against {mean('sr', 0):.3f}), oracle actor {diff('oracle', 1, 0)}, plan exact "
             f"{diff('exact', 1, 0)}. Seconds in all with autocast {totals(1)} (target 1,200) against {totals(0)}; each "
             f"stage's speed-up where float32 timed its stages: {speed}."]
+    prof = load("profile_flops_amp_amd67.json")   # the same steps in both dtypes, in alternating rounds
+    if prof:
+        st = prof["flops"]["stages"]
+        out[-1] += (f" Free of the drift, each stage's step in both dtypes in alternating rounds (`{prof['command']}`, "
+                    "`results/profile_flops_amp_amd67.json`, on seed 0's weights and demos): "
+                    + ", ".join(f"{k} {st[s]['amp_speedup']:.2f}x" for k, s in TIMED if s in st) + ".")
     if 2 in variants:
         out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200: SR "
                     f"{diff('sr', 2, 1)} (mean {mean('sr', 2):.3f}), oracle actor {diff('oracle', 2, 1)}, plan exact "
