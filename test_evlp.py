@@ -415,6 +415,25 @@ def test_flop_count_matches_hand_counts_for_a_linear_layer_and_cpu_attention(mon
         (2 + 5) * 2 * B * h * T * T * c
 
 
+def test_profile_train_step_runs_its_loss_under_bfloat16_autocast_only_with_amp(monkeypatch):
+    """experiments/profile_steps.py's train_step, which `--only flops --amp` times in both dtypes: the float32 step's
+    matmuls stay float32, the amp step's run in bfloat16 (as evlp._loop with --amp true), and both update weights."""
+    monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
+    from profile_steps import train_step
+    lin, x, seen = torch.nn.Linear(4, 4), torch.randn(3, 4), []
+
+    def loss():
+        y = lin(x)
+        seen.append(y.dtype)
+        return y.float().pow(2).mean()
+    w0 = lin.weight.detach().clone()
+    train_step(lin, loss)()
+    w1 = lin.weight.detach().clone()
+    train_step(lin, loss, amp=True)()
+    assert seen == [torch.float32, torch.bfloat16]
+    assert not torch.equal(w0, w1) and not torch.equal(w1, lin.weight) and lin.weight.dtype == torch.float32
+
+
 def test_partition_bound_is_lossless_with_one_code_per_patch_and_drops_when_patches_share_codes(monkeypatch):
     monkeypatch.syspath_prepend(os.path.join(os.path.dirname(os.path.abspath(__file__)), "experiments"))
     from tokenizer_budget import partition_bound
