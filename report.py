@@ -1566,7 +1566,7 @@ AMP_TODAY_INTRO = (
     "both), and the other stages 1.20-1.59x against the runs' 1.37-2.00x (the rest is the VM's drift). With "
     "6,200 SFT steps the runs still finish within the target, with under 5% to spare in an hour when seed 0's "
     "tokenizer stage, identical to the 5,200-step run's, took 64 s against 47 s; the words gain where they had room "
-    "(oracle actor 0.198-0.199 at each seed against 0.164-0.199) and SR is 0.180 +- 0.003 against 0.167 +- 0.023 "
+    "(oracle actor 0.198-0.199 at each seed against 0.164-0.199) and SR is 0.180 +- 0.002 against 0.167 +- 0.023 "
     "with autocast at 5,200 steps and 0.157 in float32, but below at seed 0 (-0.017): three seeds, the direction of "
     "the budget bullet (more SFT steps raise SR), not yet a result. Neither is the default: autocast is fast only on "
     "CPUs with bfloat16 units (the AVX2 host has none), and the 6,200 steps leave no room for a slow hour.")
