@@ -1528,6 +1528,15 @@ TABLE1_S4_HOST = ("Table 1's seed 4 of EVLP RSFT and SFT, trained on the AVX-512
                   "AVX2 row counts only the stages it trained itself. ")
 
 
+def pipeline_row(m, oracle_actor):
+    """A pipeline run (results/pipeline_<run>.json) as a table row, plus its stage seconds and tokenizer PSNR."""
+    last = m["stages"]["planner_rsft"]
+    return {"sr_mean": m["eval"]["sr_mean"], "sr_family": m["eval"]["sr_family"], "oracle_actor": oracle_actor,
+            "psnr": m["eval"]["psnr"], "next_state": {"psnr": last["fdm_psnr"]}, "plan_exact": last["plan_exact"],
+            "policy": m["stages"]["policy_multimodal"], "seconds": m["seconds"]["total"], "stage_seconds": m["seconds"],
+            "tokenizer_psnr": m["stages"]["tokenizer"]["psnr"]}
+
+
 def host_check_s4(r):
     """Seed 4: the ablations' A_full / F_wo_rl (today's default and its SFT-only control, AVX2 host) against table 1's
     evlp_rsft / evlp_sft trained from scratch on the AVX-512 host (r: table1_tokb16.json)."""
@@ -1540,11 +1549,8 @@ def host_check_s4(r):
     mains = [(seed, run, load(f"pipeline_{run}.json")) for seed, run in ((0, "default_amd65"), (1, "default_s1_amd66"))]
     mains = [(seed, run, m) for seed, run, m in mains if m and run in oracle]
     for seed, run, m in reversed(mains):   # seeds 0 and 1: `python evlp.py` on the AVX-512 host, as a table row
-        last = m["stages"]["planner_rsft"]
-        row = {"sr_mean": m["eval"]["sr_mean"], "oracle_actor": oracle[run]["oracle_actor"], "psnr": m["eval"]["psnr"],
-               "next_state": {"psnr": last["fdm_psnr"]}, "plan_exact": last["plan_exact"],
-               "policy": m["stages"]["policy_multimodal"], "seconds": m["seconds"]["total"]}
-        pairs.insert(0, (f"evlp_rsft/seed{seed} (`{run}`)", runs[f"evlp_rsft/seed{seed}"], row))
+        pairs.insert(0, (f"evlp_rsft/seed{seed} (`{run}`)", runs[f"evlp_rsft/seed{seed}"],
+                         pipeline_row(m, oracle[run]["oracle_actor"])))
     seeds = ", ".join([*(str(seed) for seed, *_ in mains), "4"])
     return host_check(f"Table 1's seed{'s' * bool(mains)} {seeds} on both hosts",
                       "python evlp.py table1_tokb16 --seeds 4", "table1_tokb16.json", TABLE1_S4_HOST, pairs)
@@ -1579,48 +1585,43 @@ TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "pla
          ("RSFT", "planner_rsft"), ("policy", "policy_multimodal"), ("eval", "eval"))
 
 
-def _amp_cells(name, r, oracle):
-    """One AVX-512 run of today's default as the amp table's cells: a pipeline file or table 1's row."""
-    if "stages" in r:   # results/pipeline_<run>.json
-        return dict(name=f"`{name}`", seconds=r["seconds"], sr=r["eval"]["sr_mean"], low=min(r["eval"]["sr_family"].values()),
-                    oracle=oracle[name]["oracle_actor"]["sr_mean"], exact=r["stages"]["planner_rsft"]["plan_exact"],
-                    psnr=r["eval"]["psnr"], tok=r["stages"]["tokenizer"]["psnr"])
-    return dict(name=name, seconds={"total": r["seconds"]}, sr=r["sr_mean"], low=min(r["sr_family"].values()),
-                oracle=r["oracle_actor"]["sr_mean"], exact=r["plan_exact"], psnr=r["psnr"], tok=None)
-
-
 def amp_today():
     """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (session 67); with autocast
     also with the time it saves given to SFT steps, where those runs have finished."""
     oracle = {**(load("oracle_actor_amd66.json") or {}).get("runs", {}),
               **(load("oracle_actor_amd67.json") or {}).get("runs", {})}
     t1 = load("table1_tokb16.json")["runs"]
-    seeds = []   # (seed, [cells per variant])
-    for seed, *names in AMP_TODAY:
-        names[0] = names[0] or f"evlp_rsft/seed{seed}"
-        files = [t1.get(n) if "/" in n else load(f"pipeline_{n}.json") for n in names]
-        have = [i for i, (n, r) in enumerate(zip(names, files)) if r is not None and ("/" in n or n in oracle)]
-        seeds.append((seed, [_amp_cells(n, r, oracle) if i in have else None for i, (n, r) in enumerate(zip(names, files))]))
+
+    def cell(seed, n):   # (name, table row) of one variant, None where its run or oracle-actor entry is missing
+        if n is None:   # float32 at seed 4: table 1's row
+            r = t1.get(f"evlp_rsft/seed{seed}")
+            return r and (f"evlp_rsft/seed{seed}", r)
+        m = load(f"pipeline_{n}.json")
+        return (f"`{n}`", pipeline_row(m, oracle[n]["oracle_actor"])) if m and n in oracle else None
+    seeds = [(seed, [cell(seed, n) for n in names]) for seed, *names in AMP_TODAY]
     if not all(c[0] and c[1] for _, c in seeds):
         return []
     variants = [i for i in range(len(AMP_LABELS)) if all(c[i] for _, c in seeds)]
     out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{"
-           + ",".join(c[i]["name"].strip("`") for _, c in seeds for i in variants[1:]) + "}.json`, "
+           + ",".join(c[i][0].strip("`") for _, c in seeds for i in variants[1:]) + "}.json`, "
            "`results/oracle_actor_amd67.json`)", AMP_TODAY_INTRO, "",
            header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
                   "subgoal PSNR", "lowest family", "SR", "oracle-actor SR")]
     for seed, cells in seeds:
         for i in variants:
-            c = cells[i]
-            out.append(row(c["name"], seed, AMP_LABELS[i], f(c["seconds"]["total"], 0),
-                           *(f(c["seconds"].get(s), 0) for _, s in TIMED), f(c["tok"], 2), f(c["exact"]),
-                           f(c["psnr"], 2), f(c["low"], 2), f(c["sr"]), f(c["oracle"])))
-    timed = [c for _, c in seeds if "planner_sft" in c[0]["seconds"]]
-    speed = ", ".join(f"{k} {sum(c[0]['seconds'][s] for c in timed) / sum(c[1]['seconds'][s] for c in timed):.2f}x"
-                      for k, s in TIMED)
-    diff = lambda key, i, j: ", ".join(f"{c[i][key] - c[j][key]:+.3f}" for _, c in seeds)
-    mean = lambda key, i: statistics.mean(c[i][key] for _, c in seeds)
-    totals = lambda i: ", ".join(f(c[i]["seconds"]["total"], 0) for _, c in seeds)
+            name, r = cells[i]
+            out.append(row(name, seed, AMP_LABELS[i], f(r["seconds"], 0),
+                           *(f(r.get("stage_seconds", {}).get(s), 0) for _, s in TIMED), f(r.get("tokenizer_psnr"), 2),
+                           f(r["plan_exact"]), f(r["psnr"], 2), f(min(r["sr_family"].values()), 2), f(r["sr_mean"]),
+                           f(r["oracle_actor"]["sr_mean"])))
+    rows = [[c and c[1] for c in cells] for _, cells in seeds]   # per seed, per variant
+    timed = [c for c in rows if "stage_seconds" in c[0]]
+    total = lambda i, s: sum(c[i]["stage_seconds"][s] for c in timed)
+    speed = ", ".join(f"{k} {total(0, s) / total(1, s):.2f}x" for k, s in TIMED)
+    get = {"sr": lambda r: r["sr_mean"], "oracle": lambda r: r["oracle_actor"]["sr_mean"], "exact": lambda r: r["plan_exact"]}
+    diff = lambda key, i, j: ", ".join(f"{get[key](c[i]) - get[key](c[j]):+.3f}" for c in rows)
+    mean = lambda key, i: statistics.mean(get[key](c[i]) for c in rows)
+    totals = lambda i: ", ".join(f(c[i]["seconds"], 0) for c in rows)
     out += ["", f"At seeds {', '.join(str(s) for s, _ in seeds)}, autocast minus float32: SR {diff('sr', 1, 0)} (mean "
             f"{mean('sr', 1):.3f} against {mean('sr', 0):.3f}), oracle actor {diff('oracle', 1, 0)}, plan exact "
             f"{diff('exact', 1, 0)}. Seconds in all with autocast {totals(1)} (target 1,200) against {totals(0)}; each "
