@@ -29,7 +29,7 @@ import re
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 
 import cv2
 import numpy as np
@@ -44,6 +44,11 @@ import envs
 # ----------------------------------------------------------------------------- config
 
 
+def native_bf16():
+    """Whether this CPU has bfloat16 units (AVX512-BF16 or AMX), where autocast pays; elsewhere it is emulated."""
+    return torch.cpu._is_avx512_bf16_supported() or torch.cpu._is_amx_tile_supported()
+
+
 @dataclass
 class Config:
     """Everything that defines a run. Variants of the paper's tables are flags on this one dataclass."""
@@ -51,8 +56,9 @@ class Config:
     seed: int = 0                   # torch / numpy seed (data seeds follow envs.collect's even/odd rule)
     device: str = "cpu"             # cpu | cuda | mps
     threads: int = 2                # torch CPU threads
-    amp: bool = False               # not in the paper: bfloat16 autocast in the training steps, weights and attention kept
-                                    # float32 (the pipeline 1.25-1.44x faster on an AVX-512 BF16 CPU, RESULTS.md; other rounding)
+    amp: bool = field(default_factory=native_bf16)  # not in the paper: bfloat16 autocast in the training steps, weights and
+                                    # attention kept float32; by default on where the CPU has bfloat16 units (there 1.5-1.7x
+                                    # faster, SR alike: README), float32 elsewhere; evaluation is float32 either way
     episodes: int = 200             # training demos per task (even seeds from 0)
     image_size: int = 64            # rendered frame side in pixels
     # LFQ tokenizer (Sec. 2.1)
@@ -1174,7 +1180,7 @@ def save_ckpt(path, modules, cfg, metrics):
     os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
 
 
-BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64}   # a field's value in configs saved before it existed (its default moved)
+BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64, "amp": False}   # a field's value in configs saved before it existed
 
 
 def config_from_dict(d):
@@ -1864,8 +1870,8 @@ def notebook_config(quick_mode=False):
     if quick_mode:
         return replace(toy_widths(quick(Config())), name="nb_quick")
     done = os.path.join("runs", "default", "metrics.json")
-    if os.path.exists(done) and "eval" in json.load(open(done)):
-        return Config()
+    if os.path.exists(done) and "eval" in json.load(open(done)):   # as it was trained (amp follows the CPU it ran on)
+        return config_from_dict(json.load(open(done))["config"])
     return replace(Config(), name="notebook", episodes=12, tok_steps=300, sem_steps=300, pretrain_steps=200,
                    sft_steps=200, rsft_steps=60, policy_steps=300, eval_episodes=4)   # each notebook's share <= 5 min
 
@@ -2106,9 +2112,9 @@ def _field_help():
     comment continues on the deeper-indented comment lines below it (a section's header comment is indented 4)."""
     helps, last = {}, None
     for line in inspect.getsource(Config).splitlines():
-        field, more = re.match(r" +(\w+): \w+ = .+?# (.+)$", line), re.match(r" {8,}# (.+)$", line)
-        if field:
-            last, helps[field[1]] = field[1], field[2]
+        head, more = re.match(r" +(\w+): \w+ = .+?# (.+)$", line), re.match(r" {8,}# (.+)$", line)
+        if head:
+            last, helps[head[1]] = head[1], head[2]
         elif more and last:
             helps[last] += " " + more[1]
         else:
@@ -2142,10 +2148,11 @@ def main(argv=None):
     ap.add_argument("--systems", default=None, help="table commands: only these systems (comma-separated)")
     ap.add_argument("--out", default=None, help="table commands, fig6, compressibility, subgoal_spread: results file "
                                                  "(default results/<command>.json)")
-    docs = _field_help()
+    docs, defaults = _field_help(), Config()   # a default may depend on this machine (amp)
     for f in fields(Config):
-        kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(f.default)]
-        ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {f.default})".replace("%", "%%"))
+        value = getattr(defaults, f.name)
+        kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(value)]
+        ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {value})".replace("%", "%%"))
     args = ap.parse_args(argv)
     out, seeds = args.out or f"results/{args.command}.json", args.seeds
     if args.seed is not None and args.command in ("fig6", "compressibility", *tables.TABLES):
