@@ -2154,6 +2154,8 @@ def main(argv=None):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(value)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {value})".replace("%", "%%"))
     args = ap.parse_args(argv)
+    if args.amp is None and args.command not in ("run", "bench"):   # the tables, Fig. 6 and App. B.1 ran in float32
+        args.amp = False
     out, seeds = args.out or f"results/{args.command}.json", args.seeds
     if args.seed is not None and args.command in ("fig6", "compressibility", *tables.TABLES):
         ap.error(f"--seed: {args.command} trains at each of --seeds (now {','.join(map(str, seeds))})")

@@ -149,6 +149,24 @@ def main_intro(r):
     return MAIN + ("Every held-out and closed-loop number equals tokb16_sft5200_amd54's (RESULTS.md), the same config and "
                    "seed assembled in sessions 53-54 from tokb16_amd53's stages up to pretraining: the pipeline repeats "
                    "itself bit for bit on one machine across sessions and commits. " if same else "")
+MAIN_BF16 = ("Since session 68 the default autocasts the training steps in bfloat16 where the CPU has bfloat16 units "
+             "(`Config.amp`'s default, `evlp.native_bf16()`: AVX512-BF16 or AMX; weights, attention, the held-out "
+             "measurements and evaluation stay float32) and stays float32 elsewhere, so the main job above, on the AVX2 "
+             "host, is unchanged. This is the same command in a fresh clone (no `runs/`, nothing copied) with nothing else "
+             "running, on the AVX-512 AMD host in session 68 (its results file renamed from pipeline_default.json). ")
+
+
+def main_bf16_intro(r):
+    """MAIN_BF16, and whether the run repeats default_amp_amd67 (`--amp true` by hand, session 67)."""
+    twin = load("pipeline_default_amp_amd67.json")
+    same = twin is not None and twin["stages"] == r["stages"] and twin["eval"] == r["eval"]
+    return MAIN_BF16 + ("Every held-out and closed-loop number equals default_amp_amd67's (`python evlp.py --name "
+                        "default_amp_amd67 --amp true`, session 67; the section \"bfloat16 autocast at today's default "
+                        f"on the AVX-512 host\"): the new default is that run, bit for bit, in {r['seconds']['total']:,.0f} "
+                        f"s against its {twin['seconds']['total']:,.0f} (SFT {r['seconds']['planner_sft']:.0f} s against "
+                        f"{twin['seconds']['planner_sft']:.0f}: the same work, the VM's speed of the hour). " if same else "")
+
+
 MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code), the README's main job until session 28: "
               "the default of its day, the planner's peak LR 2e-3 (at later commits add `--lr 2e-3`). The Intel machine "
               "has not been lent since, so session 27-54's default has not run on it. ")
@@ -1558,8 +1576,8 @@ def host_check_s4(r):
 
 AMP_TODAY_INTRO = (
     "Session 67, on the AVX-512 AMD host (AMD EPYC @ 2596 MHz, with AVX-512 BF16), trained today's default with `--amp "
-    "true` (bfloat16 autocast in the training steps, weights and attention float32; not in the paper, not the "
-    "default) at seeds 0, 1 and 4 (`python evlp.py --name default_amp_amd67 --amp true`, `python evlp.py --name "
+    "true` (bfloat16 autocast in the training steps, weights and attention float32; not in the paper, the default "
+    "on such CPUs since session 68) at seeds 0, 1 and 4 (`python evlp.py --name default_amp_amd67 --amp true`, `python evlp.py --name "
     "default_amp_sS_amd67 --amp true --seed S`), then gave the time it saves to SFT, 6,200 steps against 5,200 "
     "(`python evlp.py --name amp_sft6200_amd67 --amp true --sft_steps 6200`, `... --name amp_sft6200_sS_amd67 ... "
     "--seed S`), one run after the other with nothing else running, and executed each run's words by the oracle actor "
@@ -1574,8 +1592,9 @@ AMP_TODAY_INTRO = (
     "tokenizer stage, identical to the 5,200-step run's, took 64 s against 47 s; the words gain where they had room "
     "(oracle actor 0.198-0.199 at each seed against 0.164-0.199) and SR is 0.180 +- 0.002 against 0.167 +- 0.023 "
     "with autocast at 5,200 steps and 0.157 in float32, but below at seed 0 (-0.017): three seeds, the direction of "
-    "the budget bullet (more SFT steps raise SR), not yet a result. Neither is the default: autocast is fast only on "
-    "CPUs with bfloat16 units (the AVX2 host has none), and the 6,200 steps leave no room for a slow hour.")
+    "the budget bullet (more SFT steps raise SR), not yet a result. Session 68 made autocast the default where the "
+    "CPU has bfloat16 units (elsewhere, as on the AVX2 host, it is emulated and the default stays float32), but not "
+    "the 6,200 steps: they leave no room for a slow hour.")
 AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67"),
              (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67"),
              (4, None, "default_amp_s4_amd67", "amp_sft6200_s4_amd67"))
@@ -2382,8 +2401,12 @@ def targets():
     lp = loc["stages"]["planner_pretrain"] if loc else None
     today5 = [load(f"pipeline_{n}.json") for n in TODAY_RUNS]   # today's default at seeds 0-4 (seed 0: the main job)
     sft5200 = today5[:3]   # ... and at seeds 0-2, session 54's pairs
+    bf16 = load("pipeline_default_amd68.json")   # the main job where the default autocasts (session 68)
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
+        *([("... on a CPU with bfloat16 units, where the default autocasts since session 68: `python evlp.py` on the AMD "
+            "EPYC @ 2596 MHz with AVX-512 BF16", "<= 1200 s", f"{bf16['seconds']['total']:.0f} s",
+            ok(bf16["seconds"]["total"] <= 1200), "pipeline_default_amd68.json")] if bf16 else []),
         *([("... today's default at seeds 3 and 4, from scratch in session 55 (`python evlp.py --name default_sS_amd55 --seed S`)",
             "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in today5[3:]),
             ok(max(r["seconds"]["total"] for r in today5[3:]) <= 1200), "pipeline_default_s{3,4}_amd55.json")]
@@ -2405,7 +2428,7 @@ def targets():
         *([(f"... there at seed 1, session 66 (`{s1_66['command']}`)", "<= 1200 s", f"{s1_66['seconds']['total']:.0f} s",
             ok(s1_66["seconds"]["total"] <= 1200), "pipeline_default_s1_amd66.json")] if s1_66 else []),
         *([("... there with bfloat16 autocast at seeds 0, 1, 4, session 67 (`python evlp.py --name default_amp_amd67 --amp "
-            "true`; `--name default_amp_sS_amd67 --seed S` at S = 1, 4; not the default)", "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in amp67),
+            "true`; `--name default_amp_sS_amd67 --seed S` at S = 1, 4; the default there since session 68)", "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in amp67),
             ok(max(r["seconds"]["total"] for r in amp67) <= 1200), "pipeline_default_amp_{amd67,s1_amd67,s4_amd67}.json")]
           if amp67 else []),
         *([("... and with the time it saves given to SFT, 6,200 steps (`... --amp true --sft_steps 6200`, session 67)",
@@ -2428,6 +2451,10 @@ def targets():
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
          f"{ev['sr_mean']:.3f} (lowest family {min(ev['sr_family'].values()):.2f})",
          ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
+        *([("... `python evlp.py` on the CPU with bfloat16 units (autocast, session 68)", "(same)",
+            f"{bf16['eval']['sr_mean']:.3f} (lowest family {min(bf16['eval']['sr_family'].values()):.2f})",
+            ok(bf16["eval"]["sr_mean"] >= 0.9 and min(bf16["eval"]["sr_family"].values()) >= 0.8),
+            "pipeline_default_amd68.json")] if bf16 else []),
         *([("... today's default, three seeds on the AMD (the main job; `python evlp.py --name tokb16_sft5200_sS_amd54 "
             "--seed S --tok_batch 16 --sft_steps 5200` for S = 1, 2, session 54)", "(same)",
             f"{pm([r['eval']['sr_mean'] for r in sft5200])} (lowest family "
@@ -2527,6 +2554,8 @@ def report():
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
+             section(lambda r: pipeline(r, "pipeline_default_amd68.json", "The main job on a CPU with bfloat16 units",
+                                        main_bf16_intro(r)), "pipeline_default_amd68.json"),
              paired_seeds("Today's default against session 27-54's", TODAY_PAIRS, "sft_steps", TODAY_SEEDS)
              if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),

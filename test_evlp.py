@@ -1727,6 +1727,25 @@ def test_configs_saved_before_the_semantic_warmup_moved_read_as_what_they_traine
                 assert cfg.sem_warmup == 0.03, (table, system)
 
 
+def test_amp_is_on_by_default_only_with_bfloat16_units_and_tables_and_old_configs_stay_float32(monkeypatch):
+    """Config.amp defaults to native_bf16() (AVX512-BF16 / AMX); a config saved before the field existed trained in
+    float32; the table commands, Fig. 6 and App. B.1 train in float32 unless --amp is given (their runs did)."""
+    for native in (True, False):
+        monkeypatch.setattr(torch.cpu, "_is_avx512_bf16_supported", lambda: native)
+        monkeypatch.setattr(torch.cpu, "_is_amx_tile_supported", lambda: False)
+        assert evlp.Config().amp is native and evlp.config_from_dict(evlp.asdict(evlp.Config())).amp is native
+        old = evlp.asdict(evlp.Config())
+        del old["amp"]   # a metrics.json written before session 47
+        assert evlp.config_from_dict(old).amp is False
+        seen = []
+        monkeypatch.setattr(tables, "run_table", lambda table, base, **kw: seen.append(base.amp))
+        monkeypatch.setattr(tables, "fig6", lambda base, **kw: seen.append(base.amp))
+        evlp.main(["table1_tokb16", "--seeds", "0"])
+        evlp.main(["fig6", "--seeds", "0"])
+        evlp.main(["table1_tokb16", "--seeds", "0", "--amp", "true"])
+        assert seen == [False, False, True]
+
+
 def test_tables_share_a_stage_only_when_it_would_train_identically():
     base = evlp.Config()
     ref = lambda table: evlp.replace(base, **next(iter(tables.TABLES[table].values())))   # the table's reference system
