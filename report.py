@@ -1581,80 +1581,98 @@ AMP_TODAY_INTRO = (
     "default_amp_sS_amd67 --amp true --seed S`), then gave the time it saves to SFT, 6,200 steps against 5,200 "
     "(`python evlp.py --name amp_sft6200_amd67 --amp true --sft_steps 6200`, `... --name amp_sft6200_sS_amd67 ... "
     "--seed S`), one run after the other with nothing else running, and executed each run's words by the oracle actor "
-    "(`python experiments/oracle_actor.py --runs <runs> --out results/oracle_actor_amd67.json`). Beside them, the same "
-    "seed in float32 on this host: `default_amd65` (session 65), `default_s1_amd66` and table 1's EVLP RSFT at seed 4 "
-    "(session 66; the table file keeps only its total seconds). Reading: the autocast runs are the first of today's "
+    "(`python experiments/oracle_actor.py --runs <runs> --out results/oracle_actor_amd67.json`). Session 68 made "
+    "autocast the default there and added seeds 2 and 3 the same way with the plain command (`python evlp.py --name "
+    "default_sS_amd68 --seed S`, `python evlp.py --name amp_sft6200_sS_amd68 --seed S --sft_steps 6200`; oracle actor "
+    "into `results/oracle_actor_amd68.json`). Beside them, the same seed in float32 on this host: `default_amd65` "
+    "(session 65), `default_s1_amd66` and table 1's EVLP RSFT at seeds 3 and 4 (sessions 65-66; the table files keep "
+    "only its total seconds, and at seed 3 it took its first stages from the table's visual planner); seed 2 has no "
+    "float32 run on this host. Reading: the autocast runs are the first of today's "
     "default to finish within the 20-minute target (954-1,014 s against 1,538-1,756 s in float32), and their SR moves "
     "within the seeds' spread, as at session 27-54's default (sessions 47-48). The float32 runs ran in other sessions, "
     "but the drift-free control below gives SFT, half the float32 run's time, the speed-up the runs show (1.66x in "
     "both), and the other stages 1.20-1.59x against the runs' 1.37-2.00x (the rest is the VM's drift). With "
-    "6,200 SFT steps the runs still finish within the target, with under 5% to spare in an hour when seed 0's "
-    "tokenizer stage, identical to the 5,200-step run's, took 64 s against 47 s; the words gain where they had room "
-    "(oracle actor 0.198-0.199 at each seed against 0.164-0.199) and SR is 0.180 +- 0.002 against 0.167 +- 0.023 "
-    "with autocast at 5,200 steps and 0.157 in float32, but below at seed 0 (-0.017): three seeds, the direction of "
-    "the budget bullet (more SFT steps raise SR), not yet a result. Session 68 made autocast the default where the "
-    "CPU has bfloat16 units (elsewhere, as on the AVX2 host, it is emulated and the default stays float32), but not "
-    "the 6,200 steps: they leave no room for a slow hour.")
+    "6,200 SFT steps the runs at seeds 0, 1 and 4 still finish within the target, with under 5% to spare in an hour when "
+    "seed 0's tokenizer stage, identical to the 5,200-step run's, took 64 s against 47 s. Session 68's seeds 2 and 3 "
+    "hold both readings: autocast at 5,200 steps, now the default there, finishes in 1,040-1,046 s with SR 0.169 +- "
+    "0.018 over the five seeds (float32's five on the AVX2 host: 0.168 +- 0.010, the five-seed section above); 6,200 "
+    "steps give 0.182 +- 0.009, above 5,200 at 4 of 5 seeds (paired +0.013 +- 0.018, oracle actor above at 4, level "
+    "at seed 0), the direction of the budget bullet (more SFT steps raise SR), but seed 3's run took 1,272 s, over the "
+    "target in a slower hour. So session 68 made autocast the default where the CPU has bfloat16 units (elsewhere, as "
+    "on the AVX2 host, it is emulated and the default stays float32), and not the 6,200 steps: they leave no room "
+    "for the VM's slow hours.")
 AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67"),
              (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67"),
-             (4, None, "default_amp_s4_amd67", "amp_sft6200_s4_amd67"))
-# seed, float32 run (None: table 1's evlp_rsft/seed4), `--amp true`, `--amp true --sft_steps 6200` (all AVX-512)
+             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68"),
+             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68"),
+             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67"))
+# seed, float32 run (a pipeline run, a table file holding it as evlp_rsft/seedS, or None: none on this host), autocast
+# (`--amp true`; the plain command here since session 68), autocast with 6,200 SFT steps; all on the AVX-512 host
 AMP_LABELS = ("float32", "`--amp true`", "`--amp true --sft_steps 6200`")
 TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "planner_pretrain"), ("SFT", "planner_sft"),
          ("RSFT", "planner_rsft"), ("policy", "policy_multimodal"), ("eval", "eval"))
 
 
 def amp_today():
-    """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (session 67); with autocast
-    also with the time it saves given to SFT steps, where those runs have finished."""
-    oracle = {**(load("oracle_actor_amd66.json") or {}).get("runs", {}),
-              **(load("oracle_actor_amd67.json") or {}).get("runs", {})}
-    t1 = load("table1_tokb16.json")["runs"]
+    """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (sessions 67-68); with
+    autocast also with the time it saves given to SFT steps, where those runs have finished."""
+    oracle = {k: v for n in (66, 67, 68) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
 
     def cell(seed, n):   # (name, table row) of one variant, None where its run or oracle-actor entry is missing
-        if n is None:   # float32 at seed 4: table 1's row
-            r = t1.get(f"evlp_rsft/seed{seed}")
+        if n is None:
+            return None
+        if n.endswith(".json"):   # float32: a table's EVLP RSFT row
+            r = (load(n) or {"runs": {}})["runs"].get(f"evlp_rsft/seed{seed}")
+            if r and n != "table1_tokb16.json":   # seed 3's took its first stages from the table's visual planner
+                r = {**r, "seconds": None}
             return r and (f"evlp_rsft/seed{seed}", r)
         m = load(f"pipeline_{n}.json")
         return (f"`{n}`", pipeline_row(m, oracle[n]["oracle_actor"])) if m and n in oracle else None
     seeds = [(seed, [cell(seed, n) for n in names]) for seed, *names in AMP_TODAY]
-    if not all(c[0] and c[1] for _, c in seeds):
+    seeds = [(seed, cells) for seed, cells in seeds if cells[1]]   # the seeds whose autocast run has finished
+    if len(seeds) < 3:
         return []
-    variants = [i for i in range(len(AMP_LABELS)) if all(c[i] for _, c in seeds)]
-    out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{"
-           + ",".join(c[i][0].strip("`") for _, c in seeds for i in variants[1:]) + "}.json`, "
-           "`results/oracle_actor_amd67.json`)", AMP_TODAY_INTRO, "",
+    files = [c[i][0].strip("`") for _, c in seeds for i in (1, 2) if c[i]]
+    out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{" + ",".join(files)
+           + "}.json`, `results/oracle_actor_amd{67,68}.json`)", AMP_TODAY_INTRO, "",
            header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
                   "subgoal PSNR", "lowest family", "SR", "oracle-actor SR")]
     for seed, cells in seeds:
-        for i in variants:
-            name, r = cells[i]
-            out.append(row(name, seed, AMP_LABELS[i], f(r["seconds"], 0),
-                           *(f(r.get("stage_seconds", {}).get(s), 0) for _, s in TIMED), f(r.get("tokenizer_psnr"), 2),
-                           f(r["plan_exact"]), f(r["psnr"], 2), f(min(r["sr_family"].values()), 2), f(r["sr_mean"]),
-                           f(r["oracle_actor"]["sr_mean"])))
-    rows = [[c and c[1] for c in cells] for _, cells in seeds]   # per seed, per variant
-    timed = [c for c in rows if "stage_seconds" in c[0]]
-    total = lambda i, s: sum(c[i]["stage_seconds"][s] for c in timed)
-    speed = ", ".join(f"{k} {total(0, s) / total(1, s):.2f}x" for k, s in TIMED)
+        for i, c in enumerate(cells):
+            if c:
+                name, r = c
+                out.append(row(name, seed, AMP_LABELS[i], f(r["seconds"], 0),
+                               *(f(r.get("stage_seconds", {}).get(s), 0) for _, s in TIMED), f(r.get("tokenizer_psnr"), 2),
+                               f(r["plan_exact"]), f(r["psnr"], 2), f(min(r["sr_family"].values()), 2), f(r["sr_mean"]),
+                               f(r["oracle_actor"]["sr_mean"])))
     get = {"sr": lambda r: r["sr_mean"], "oracle": lambda r: r["oracle_actor"]["sr_mean"], "exact": lambda r: r["plan_exact"]}
-    diff = lambda key, i, j: ", ".join(f"{get[key](c[i]) - get[key](c[j]):+.3f}" for c in rows)
-    mean = lambda key, i: statistics.mean(get[key](c[i]) for c in rows)
-    totals = lambda i: ", ".join(f(c[i]["seconds"], 0) for c in rows)
-    out += ["", f"At seeds {', '.join(str(s) for s, _ in seeds)}, autocast minus float32: SR {diff('sr', 1, 0)} (mean "
-            f"{mean('sr', 1):.3f} against {mean('sr', 0):.3f}), oracle actor {diff('oracle', 1, 0)}, plan exact "
-            f"{diff('exact', 1, 0)}. Seconds in all with autocast {totals(1)} (target 1,200) against {totals(0)}; each "
-            f"stage's speed-up where float32 timed its stages: {speed}."]
+    both = lambda i, j: [(seed, c[i][1], c[j][1]) for seed, c in seeds if c[i] and c[j]]   # the seeds with both variants
+
+    def compare(i, j):   # "SR +a, +b (mean x against y), oracle actor ..., plan exact ..." of variant i minus j
+        pairs = both(i, j)
+        diff = lambda key: ", ".join(f"{get[key](a) - get[key](b):+.3f}" for _, a, b in pairs)
+        mean = lambda key, k: statistics.mean(get[key](p[k]) for p in pairs)
+        return (f"at seeds {', '.join(str(p[0]) for p in pairs)}: SR {diff('sr')} (mean {mean('sr', 1):.3f} against "
+                f"{mean('sr', 2):.3f}), oracle actor {diff('oracle')}, plan exact {diff('exact')}")
+    totals = lambda i: ", ".join(f(c[i][1]["seconds"], 0) for _, c in seeds if c[i])
+    timed = [(a, b) for _, a, b in both(1, 0) if "stage_seconds" in b]   # float32 pipeline runs time their stages
+    total = lambda k, s: sum(p[k]["stage_seconds"][s] for p in timed)
+    speed = ", ".join(f"{k} {total(1, s) / total(0, s):.2f}x" for k, s in TIMED)
+    amp = [c[1][1]["sr_mean"] for _, c in seeds]
+    out += ["", f"Autocast minus float32 {compare(1, 0)}. Autocast at every seed {', '.join(str(s) for s, _ in seeds)}: "
+            f"SR {statistics.mean(amp):.3f} +- {statistics.pstdev(amp):.3f}, seconds in all {totals(1)} (target 1,200; "
+            f"float32 {totals(0)}, - where a run took stages from another); each stage's speed-up where float32 timed its "
+            f"stages: {speed}."]
     prof = load("profile_flops_amp_amd67.json")   # the same steps in both dtypes, in alternating rounds
     if prof:
         st = prof["flops"]["stages"]
         out[-1] += (f" Free of the drift, each stage's step in both dtypes in alternating rounds (`{prof['command']}`, "
                     "`results/profile_flops_amp_amd67.json`, on seed 0's weights and demos): "
                     + ", ".join(f"{k} {st[s]['amp_speedup']:.2f}x" for k, s in TIMED if s in st) + ".")
-    if 2 in variants:
-        out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200: SR "
-                    f"{diff('sr', 2, 1)} (mean {mean('sr', 2):.3f}), oracle actor {diff('oracle', 2, 1)}, plan exact "
-                    f"{diff('exact', 2, 1)}; seconds in all {totals(2)}.")
+    if len(both(2, 1)) >= 3:
+        sft = [b["sr_mean"] for _, b, _ in both(2, 1)]
+        out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200 {compare(2, 1)}; "
+                    f"SR {statistics.mean(sft):.3f} +- {statistics.pstdev(sft):.3f}, seconds in all {totals(2)}.")
     return out
 
 
@@ -2383,8 +2401,11 @@ def targets():
     s4 = (load("table1_tokb16.json") or {"runs": {}})["runs"].get("evlp_rsft/seed4")   # trained from scratch there (session 66)
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     s1_66 = load("pipeline_default_s1_amd66.json")
-    amp67, sft67 = ([load(f"pipeline_{names[i]}.json") for names in AMP_TODAY] for i in (2, 3))   # autocast there, session 67
-    amp67, sft67 = (runs if all(runs) else [] for runs in (amp67, sft67))   # ... and with 6,200 SFT steps
+    amp_runs = lambda i: [(seed, names[i], load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
+    amp67, sft67 = ([(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2))   # autocast there, sessions 67-68, and
+    amp67, sft67 = (runs if len(runs) >= 3 else [] for runs in (amp67, sft67))      # ... with 6,200 SFT steps
+    amp_seeds = lambda runs: ", ".join(str(s) for s, _, _ in runs)
+    amp_files = lambda runs: "pipeline_{" + ",".join(n for _, n, _ in runs) + "}.json"
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2427,14 +2448,14 @@ def targets():
           if s4 else []),
         *([(f"... there at seed 1, session 66 (`{s1_66['command']}`)", "<= 1200 s", f"{s1_66['seconds']['total']:.0f} s",
             ok(s1_66["seconds"]["total"] <= 1200), "pipeline_default_s1_amd66.json")] if s1_66 else []),
-        *([("... there with bfloat16 autocast at seeds 0, 1, 4, session 67 (`python evlp.py --name default_amp_amd67 --amp "
-            "true`; `--name default_amp_sS_amd67 --seed S` at S = 1, 4; the default there since session 68)", "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in amp67),
-            ok(max(r["seconds"]["total"] for r in amp67) <= 1200), "pipeline_default_amp_{amd67,s1_amd67,s4_amd67}.json")]
-          if amp67 else []),
-        *([("... and with the time it saves given to SFT, 6,200 steps (`... --amp true --sft_steps 6200`, session 67)",
-            "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in sft67),
-            ok(max(r["seconds"]["total"] for r in sft67) <= 1200), "pipeline_amp_sft6200_{amd67,s1_amd67,s4_amd67}.json")]
-          if sft67 else []),
+        *([(f"... there with bfloat16 autocast at seeds {amp_seeds(amp67)}, sessions 67-68 (`python evlp.py --name "
+            "default_amp_amd67 --amp true`, `--name default_amp_sS_amd67 --seed S`; since session 68 the default there: "
+            "`python evlp.py --name default_sS_amd68 --seed S`)", "<= 1200 s",
+            " / ".join(f"{r['seconds']['total']:.0f} s" for _, _, r in amp67),
+            ok(max(r["seconds"]["total"] for _, _, r in amp67) <= 1200), amp_files(amp67))] if amp67 else []),
+        *([(f"... and with the time it saves given to SFT, 6,200 steps (`... --sft_steps 6200`, sessions 67-68), seeds "
+            f"{amp_seeds(sft67)}", "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for _, _, r in sft67),
+            ok(max(r["seconds"]["total"] for _, _, r in sft67) <= 1200), amp_files(sft67))] if sft67 else []),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2481,16 +2502,15 @@ def targets():
             "(same)", f"{pm([e['sr_mean'] for e in amp_sr])} (lowest family {min(min(e['sr_family'].values()) for e in amp_sr):.2f})",
             ok(min(e["sr_mean"] for e in amp_sr) >= 0.9), "pipeline_default_amp_{amd47,s1_amd48,s2_amd48}.json")]
           if len(amp_sr) == 3 else []),
-        *([("... today's default with bfloat16 autocast at seeds 0, 1, 4 on the AVX-512 AMD host, session 67", "(same)",
-            f"{pm([r['eval']['sr_mean'] for r in amp67])} (lowest family "
-            f"{min(min(r['eval']['sr_family'].values()) for r in amp67):.2f})",
-            ok(min(r["eval"]["sr_mean"] for r in amp67) >= 0.9), "pipeline_default_amp_{amd67,s1_amd67,s4_amd67}.json")]
-          if amp67 else []),
-        *([("... and with 6,200 SFT steps (`--amp true --sft_steps 6200`) at seeds 0, 1, 4, session 67", "(same)",
-            f"{pm([r['eval']['sr_mean'] for r in sft67])} (lowest family "
-            f"{min(min(r['eval']['sr_family'].values()) for r in sft67):.2f})",
-            ok(min(r["eval"]["sr_mean"] for r in sft67) >= 0.9), "pipeline_amp_sft6200_{amd67,s1_amd67,s4_amd67}.json")]
-          if sft67 else []),
+        *([(f"... today's default with bfloat16 autocast at seeds {amp_seeds(amp67)} on the AVX-512 AMD host, sessions "
+            "67-68 (the default there since session 68)", "(same)",
+            f"{pm([r['eval']['sr_mean'] for _, _, r in amp67])} (lowest family "
+            f"{min(min(r['eval']['sr_family'].values()) for _, _, r in amp67):.2f})",
+            ok(min(r["eval"]["sr_mean"] for _, _, r in amp67) >= 0.9), amp_files(amp67))] if amp67 else []),
+        *([(f"... and with 6,200 SFT steps (`--sft_steps 6200`) at seeds {amp_seeds(sft67)}, sessions 67-68", "(same)",
+            f"{pm([r['eval']['sr_mean'] for _, _, r in sft67])} (lowest family "
+            f"{min(min(r['eval']['sr_family'].values()) for _, _, r in sft67):.2f})",
+            ok(min(r["eval"]["sr_mean"] for _, _, r in sft67) >= 0.9), amp_files(sft67))] if sft67 else []),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
