@@ -142,13 +142,20 @@ MAIN = ("Today's default config at seed 0 (since session 55: the tokenizer on 16
         "23's default: RESULTS.md, \"The main job on the Intel machine\". ")
 
 
+def same_run(r, name):
+    """results/<name> if it holds pipeline run r bit for bit (every held-out and closed-loop number), else None."""
+    twin = load(name)
+    return twin if twin is not None and twin["stages"] == r["stages"] and twin["eval"] == r["eval"] else None
+
+
 def main_intro(r):
     """MAIN, and whether the run repeats tokb16_sft5200_amd54 (the same config and seed, assembled from earlier stages)."""
-    twin = load("pipeline_tokb16_sft5200_amd54.json")
-    same = twin is not None and twin["stages"] == r["stages"] and twin["eval"] == r["eval"]
     return MAIN + ("Every held-out and closed-loop number equals tokb16_sft5200_amd54's (RESULTS.md), the same config and "
                    "seed assembled in sessions 53-54 from tokb16_amd53's stages up to pretraining: the pipeline repeats "
-                   "itself bit for bit on one machine across sessions and commits. " if same else "")
+                   "itself bit for bit on one machine across sessions and commits. "
+                   if same_run(r, "pipeline_tokb16_sft5200_amd54.json") else "")
+
+
 MAIN_BF16 = ("Since session 68 the default autocasts the training steps in bfloat16 where the CPU has bfloat16 units "
              "(`Config.amp`'s default, `evlp.native_bf16()`: AVX512-BF16 or AMX; weights, attention, the held-out "
              "measurements and evaluation stay float32) and stays float32 elsewhere, so the main job above, on the AVX2 "
@@ -158,13 +165,12 @@ MAIN_BF16 = ("Since session 68 the default autocasts the training steps in bfloa
 
 def main_bf16_intro(r):
     """MAIN_BF16, and whether the run repeats default_amp_amd67 (`--amp true` by hand, session 67)."""
-    twin = load("pipeline_default_amp_amd67.json")
-    same = twin is not None and twin["stages"] == r["stages"] and twin["eval"] == r["eval"]
+    twin = same_run(r, "pipeline_default_amp_amd67.json")
     return MAIN_BF16 + ("Every held-out and closed-loop number equals default_amp_amd67's (`python evlp.py --name "
                         "default_amp_amd67 --amp true`, session 67; the section \"bfloat16 autocast at today's default "
                         f"on the AVX-512 host\"): the new default is that run, bit for bit, in {r['seconds']['total']:,.0f} "
                         f"s against its {twin['seconds']['total']:,.0f} (SFT {r['seconds']['planner_sft']:.0f} s against "
-                        f"{twin['seconds']['planner_sft']:.0f}: the same work, the VM's speed of the hour). " if same else "")
+                        f"{twin['seconds']['planner_sft']:.0f}: the same work, the VM's speed of the hour). " if twin else "")
 
 
 MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code), the README's main job until session 28: "
@@ -2411,7 +2417,7 @@ def targets():
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
     fp32_512 = [r["eval"] for label, _, r in avx512 if r and label == "float32"]
     amp_sr = [r["eval"] for label, _, r in avx512 if r and label != "float32"]
-    same = again is not None and old is not None and again["stages"] == old["stages"] and again["eval"] == old["eval"]
+    same = old is not None and same_run(old, "pipeline_default_amd31.json") is not None
     today = [load(f"pipeline_{b}.json") for _, b in LR_PAIRS]   # session 27-54's default config at seeds 0, 1, 2
     today = today if all(today) else []
     new = [r["eval"]["sr_mean"] for r in today]
