@@ -1870,8 +1870,9 @@ def notebook_config(quick_mode=False):
     if quick_mode:
         return replace(toy_widths(quick(Config())), name="nb_quick")
     done = os.path.join("runs", "default", "metrics.json")
-    if os.path.exists(done) and "eval" in json.load(open(done)):   # as it was trained (amp follows the CPU it ran on)
-        return config_from_dict(json.load(open(done))["config"])
+    stored = json.load(open(done)) if os.path.exists(done) else {}
+    if "eval" in stored:   # as it was trained (amp follows the CPU it ran on)
+        return config_from_dict(stored["config"])
     return replace(Config(), name="notebook", episodes=12, tok_steps=300, sem_steps=300, pretrain_steps=200,
                    sft_steps=200, rsft_steps=60, policy_steps=300, eval_episodes=4)   # each notebook's share <= 5 min
 
@@ -2154,10 +2155,11 @@ def main(argv=None):
         kind = {bool: lambda s: s.lower() in ("1", "true", "yes"), int: int, float: float, str: str}[type(value)]
         ap.add_argument(f"--{f.name}", type=kind, default=None, help=f"{docs[f.name]} (default {value})".replace("%", "%%"))
     args = ap.parse_args(argv)
-    if args.amp is None and args.command not in ("run", "bench"):   # the tables, Fig. 6 and App. B.1 ran in float32
+    per_seed = args.command in ("fig6", "compressibility", *tables.TABLES)   # experiments over --seeds
+    if per_seed and args.amp is None:   # they ran in float32: a rerun finds their runs
         args.amp = False
     out, seeds = args.out or f"results/{args.command}.json", args.seeds
-    if args.seed is not None and args.command in ("fig6", "compressibility", *tables.TABLES):
+    if args.seed is not None and per_seed:
         ap.error(f"--seed: {args.command} trains at each of --seeds (now {','.join(map(str, seeds))})")
     if args.command == "bench":
         return bench(args.quick, name=args.name or "default")

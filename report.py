@@ -2408,10 +2408,20 @@ def targets():
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     s1_66 = load("pipeline_default_s1_amd66.json")
     amp_runs = lambda i: [(seed, names[i], load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
-    amp67, sft67 = ([(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2))   # autocast there, sessions 67-68, and
-    amp67, sft67 = (runs if len(runs) >= 3 else [] for runs in (amp67, sft67))      # ... with 6,200 SFT steps
+    autocast, autocast_sft = ([(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2))   # sessions 67-68, and
+    autocast, autocast_sft = (runs if len(runs) >= 3 else [] for runs in (autocast, autocast_sft))   # ... 6,200 SFT steps
     amp_seeds = lambda runs: ", ".join(str(s) for s, _, _ in runs)
     amp_files = lambda runs: "pipeline_{" + ",".join(n for _, n, _ in runs) + "}.json"
+
+    def amp_seconds_row(label, runs):   # a targets row of these runs' pipeline seconds ([] until 3 have finished)
+        return [(label, "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for _, _, r in runs),
+                 ok(max(r["seconds"]["total"] for _, _, r in runs) <= 1200), amp_files(runs))] if runs else []
+
+    def amp_sr_row(label, runs):   # ... and of their closed-loop SR
+        low = min(min(r["eval"]["sr_family"].values()) for _, _, r in runs) if runs else None
+        return [(label, "(same)", f"{pm([r['eval']['sr_mean'] for _, _, r in runs])} (lowest family {low:.2f})",
+                 ok(min(r["eval"]["sr_mean"] for _, _, r in runs) >= 0.9), amp_files(runs))] if runs else []
+
     avx512 = [(label, seed, load(f"pipeline_{n}.json")) for n, label, seed in AMP_SEEDS]   # session 27-54's default there, by seed
     amp48 = [r for label, seed, r in avx512 if r and label != "float32" and seed > 0]
     fp32_48 = [r for label, seed, r in avx512 if r and label == "float32" and seed > 0]
@@ -2454,14 +2464,11 @@ def targets():
           if s4 else []),
         *([(f"... there at seed 1, session 66 (`{s1_66['command']}`)", "<= 1200 s", f"{s1_66['seconds']['total']:.0f} s",
             ok(s1_66["seconds"]["total"] <= 1200), "pipeline_default_s1_amd66.json")] if s1_66 else []),
-        *([(f"... there with bfloat16 autocast at seeds {amp_seeds(amp67)}, sessions 67-68 (`python evlp.py --name "
-            "default_amp_amd67 --amp true`, `--name default_amp_sS_amd67 --seed S`; since session 68 the default there: "
-            "`python evlp.py --name default_sS_amd68 --seed S`)", "<= 1200 s",
-            " / ".join(f"{r['seconds']['total']:.0f} s" for _, _, r in amp67),
-            ok(max(r["seconds"]["total"] for _, _, r in amp67) <= 1200), amp_files(amp67))] if amp67 else []),
-        *([(f"... and with the time it saves given to SFT, 6,200 steps (`... --sft_steps 6200`, sessions 67-68), seeds "
-            f"{amp_seeds(sft67)}", "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for _, _, r in sft67),
-            ok(max(r["seconds"]["total"] for _, _, r in sft67) <= 1200), amp_files(sft67))] if sft67 else []),
+        *amp_seconds_row(f"... there with bfloat16 autocast at seeds {amp_seeds(autocast)}, sessions 67-68 (`python evlp.py "
+                     "--name default_amp_amd67 --amp true`, `--name default_amp_sS_amd67 --seed S`; since session 68 the "
+                     "default there: `python evlp.py --name default_sS_amd68 --seed S`)", autocast),
+        *amp_seconds_row(f"... and with the time it saves given to SFT, 6,200 steps (`... --sft_steps 6200`, sessions 67-68), "
+                     f"seeds {amp_seeds(autocast_sft)}", autocast_sft),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2508,15 +2515,10 @@ def targets():
             "(same)", f"{pm([e['sr_mean'] for e in amp_sr])} (lowest family {min(min(e['sr_family'].values()) for e in amp_sr):.2f})",
             ok(min(e["sr_mean"] for e in amp_sr) >= 0.9), "pipeline_default_amp_{amd47,s1_amd48,s2_amd48}.json")]
           if len(amp_sr) == 3 else []),
-        *([(f"... today's default with bfloat16 autocast at seeds {amp_seeds(amp67)} on the AVX-512 AMD host, sessions "
-            "67-68 (the default there since session 68)", "(same)",
-            f"{pm([r['eval']['sr_mean'] for _, _, r in amp67])} (lowest family "
-            f"{min(min(r['eval']['sr_family'].values()) for _, _, r in amp67):.2f})",
-            ok(min(r["eval"]["sr_mean"] for _, _, r in amp67) >= 0.9), amp_files(amp67))] if amp67 else []),
-        *([(f"... and with 6,200 SFT steps (`--sft_steps 6200`) at seeds {amp_seeds(sft67)}, sessions 67-68", "(same)",
-            f"{pm([r['eval']['sr_mean'] for _, _, r in sft67])} (lowest family "
-            f"{min(min(r['eval']['sr_family'].values()) for _, _, r in sft67):.2f})",
-            ok(min(r["eval"]["sr_mean"] for _, _, r in sft67) >= 0.9), amp_files(sft67))] if sft67 else []),
+        *amp_sr_row(f"... today's default with bfloat16 autocast at seeds {amp_seeds(autocast)} on the AVX-512 AMD host, "
+                "sessions 67-68 (the default there since session 68)", autocast),
+        *amp_sr_row(f"... and with 6,200 SFT steps (`--sft_steps 6200`) at seeds {amp_seeds(autocast_sft)}, sessions 67-68",
+                autocast_sft),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
