@@ -56,9 +56,11 @@ class Config:
     seed: int = 0                   # torch / numpy seed (data seeds follow envs.collect's even/odd rule)
     device: str = "cpu"             # cpu | cuda | mps
     threads: int = 2                # torch CPU threads
-    amp: bool = field(default_factory=native_bf16)  # not in the paper: bfloat16 autocast in the training steps, weights and
-                                    # attention kept float32; by default on where the CPU has bfloat16 units (there 1.5-1.7x
-                                    # faster, SR alike: README), float32 elsewhere; evaluation is float32 either way
+    amp: bool = field(default_factory=native_bf16)  # not in the paper: bfloat16 autocast in the training steps, weights
+                                    # kept float32; by default on where the CPU has bfloat16 units (there 1.5-1.7x faster,
+                                    # SR alike: README), float32 elsewhere; evaluation is float32 either way
+    amp_attention: bool = True      # under amp, attention in bfloat16 too, as explicit matmuls (the CPU's fused attention
+                                    # is slow in bfloat16); False: float32 fused attention, as sessions 47-68 trained
     episodes: int = 200             # training demos per task (even seeds from 0)
     image_size: int = 64            # rendered frame side in pixels
     # LFQ tokenizer (Sec. 2.1)
@@ -345,10 +347,16 @@ def tokenizer_loss(tok, x, cfg):
 # ----------------------------------------------------------------------------- transformer (nanoGPT-style, pre-LN)
 
 
+def additive_mask(mask):
+    """A boolean attention mask (True = attend) as the float bias added to the logits; a float mask is one already."""
+    return mask if mask.is_floating_point() else torch.zeros(mask.shape, device=mask.device).masked_fill(~mask, -math.inf)
+
+
 class Attention(nn.Module):
-    def __init__(self, d, n_head):
+    def __init__(self, d, n_head, amp_matmuls=False):
         super().__init__()
         self.qkv, self.proj, self.n_head = nn.Linear(d, 3 * d), nn.Linear(d, d), n_head
+        self.amp_matmuls = amp_matmuls            # Config.amp_attention
 
     def forward(self, x, mask, cache=None):
         B, T, C = x.shape
@@ -357,15 +365,20 @@ class Attention(nn.Module):
             if "k" in cache:
                 k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
             cache["k"], cache["v"] = k, v
-        with torch.autocast(x.device.type, enabled=False):   # --amp: the CPU attention backward is slow in bfloat16
-            y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), attn_mask=mask)
+        if self.amp_matmuls and torch.is_autocast_enabled(x.device.type):
+            # --amp: bfloat16 matmuls, the softmax in float32 (autocast's rule); 2x faster than the fused kernel here
+            att = (q @ k.transpose(-2, -1)) * (C // self.n_head) ** -0.5 + additive_mask(mask)   # (B, h, T, S)
+            y = att.softmax(-1) @ v
+        else:
+            with torch.autocast(x.device.type, enabled=False):   # --amp: the fused kernel's backward is slow in bfloat16
+                y = F.scaled_dot_product_attention(q.float(), k.float(), v.float(), attn_mask=mask)
         return self.proj(y.transpose(1, 2).reshape(B, T, C))
 
 
 class Block(nn.Module):
-    def __init__(self, d, n_head):
+    def __init__(self, d, n_head, amp_matmuls=False):
         super().__init__()
-        self.ln1, self.attn, self.ln2 = nn.LayerNorm(d), Attention(d, n_head), nn.LayerNorm(d)
+        self.ln1, self.attn, self.ln2 = nn.LayerNorm(d), Attention(d, n_head, amp_matmuls), nn.LayerNorm(d)
         self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(), nn.Linear(4 * d, d))
 
     def forward(self, x, mask, cache=None):
@@ -401,7 +414,7 @@ class SemanticEncoder(nn.Module):
         self.img_proj = nn.Linear(9 * c, embed)   # pooled per cell of the 3x3 grid the captions speak of
         self.word = nn.Embedding(len(VOCAB), embed)
         self.pos = nn.Parameter(torch.zeros(L_CAPTION, embed))
-        self.text = nn.ModuleList([Block(embed, 4) for _ in range(2)])
+        self.text = nn.ModuleList([Block(embed, 4, cfg.amp_attention) for _ in range(2)])
         self.txt_proj = nn.Linear(embed, embed)
         self.t, self.b = nn.Parameter(torch.tensor(math.log(10.0))), nn.Parameter(torch.tensor(-10.0))
         if cfg.sem_region_weight:   # created last, so the rest initializes as without it
@@ -552,7 +565,7 @@ class EVLP(nn.Module):
         self.queries = nn.Parameter(torch.randn(cfg.n_pos, d) * 0.02)    # the learnable image query tokens
         if cfg.query_locality:   # (n_layer, n_head) logit bonus on the own position's x_t token
             self.locality = nn.Parameter(torch.full((cfg.n_layer, cfg.n_head), float(cfg.query_locality)))
-        self.blocks = nn.ModuleList([Block(d, cfg.n_head) for _ in range(cfg.n_layer)])
+        self.blocks = nn.ModuleList([Block(d, cfg.n_head, cfg.amp_attention) for _ in range(cfg.n_layer)])
         self.ln_f = nn.LayerNorm(d)
         self.lm_head = nn.Linear(d, len(VOCAB), bias=False)
         self.img_head = nn.Linear(d, cfg.n_sub * n_cls)                  # one-pass image head
@@ -611,7 +624,7 @@ class EVLP(nn.Module):
         mask = block_mask(kinds, valid, cache["valid"] if T0 else None).to(x.device)   # (B, 1, T, S)
         own = self._own_position(kinds, mask.shape[-1], x.device) if self.cfg.query_locality else None
         if own is not None:   # the bias needs an additive (float) mask
-            mask = torch.zeros(mask.shape, device=x.device).masked_fill(~mask, float("-inf"))
+            mask = additive_mask(mask)
         layers = None
         if cache is not None:
             layers = cache.setdefault("layers", [dict() for _ in self.blocks])
@@ -1153,14 +1166,15 @@ ARCH_FIELDS = {  # the config fields a stage's weights depend on (a mismatch is 
                 "use_spatial", "ar", "maskgit_steps", "query_from_image", "query_locality", "copy_logit"),
     "policy": ("image_size", "policy_width", "policy_coords", "policy_absent"),
 }
-_PRETRAIN = ("seed", "amp", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm", "generate",
-             "caption_weight", "train_spatial", "grid_pos_init", "maskgit_steps")
+_PRETRAIN = ("seed", "amp", "amp_attention", "episodes", "batch", "lr", "weight_decay", "pretrain_steps", "idm", "fdm",
+             "generate", "caption_weight", "train_spatial", "grid_pos_init", "maskgit_steps")
 _SFT = (*_PRETRAIN, "sft_steps", "plan_text", "sft_idm_weight")   # each planner stage continues from the one before it
 _LAST = (*_SFT, "sft", "rsft_steps", "rl", "rl_weight", "samples", "reward", "last_lr")
 TRAIN_FIELDS = {  # ... and the fields a stage's training reads: a run resumed with other values refuses that stage
     "tokenizer": ("seed", "amp", "episodes", "tok_steps", "tok_batch", "tok_lr", "entropy_weight", "entropy_temp", "entropy_group",
                   "commit_weight", "fg_weight", "tok_dec_steps", "tok_dec_lr"),
-    "semantic": ("seed", "amp", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives", "sem_region_weight"),
+    "semantic": ("seed", "amp", "amp_attention", "episodes", "sem_steps", "sem_lr", "sem_warmup", "sem_hard_negatives",
+                 "sem_region_weight"),
     "planner_pretrain": _PRETRAIN, "planner_sft": _SFT, "planner_rsft": _LAST, "planner_sft_more": _LAST,
     "planner_dagger": (*_LAST, "dagger_steps"),
     "policy": ("seed", "amp", "episodes", "batch", "policy_steps", "goal_dropout", "policy_goal", "policy_absent"),
@@ -1180,14 +1194,16 @@ def save_ckpt(path, modules, cfg, metrics):
     os.replace(tmp, path)   # a crash mid-write never leaves a truncated checkpoint behind
 
 
-BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64, "amp": False}   # a field's value in configs saved before it existed
+# a field's value in configs saved before it existed
+BEFORE_FIELD = {"sem_warmup": 0.03, "tok_batch": 64, "amp": False, "amp_attention": False}
 
 
 def config_from_dict(d):
     """A stored config dict as a Config: fields added after it was saved take the behaviour before they existed
-    (their default, or BEFORE_FIELD's value), and the adapter kernel is made explicit (0 means g)."""
+    (their default, or BEFORE_FIELD's value), the adapter kernel is made explicit (0 means g) and amp_attention
+    counts only under amp (a float32 run attends in float32 whatever it says)."""
     c = replace(Config(), **{**BEFORE_FIELD, **{k: v for k, v in d.items() if k in Config.__dataclass_fields__}})
-    return replace(c, adapter_kernel=c.adapter_kernel or c.group)
+    return replace(c, adapter_kernel=c.adapter_kernel or c.group, amp_attention=c.amp and c.amp_attention)
 
 
 def load_run(name, until="policy"):

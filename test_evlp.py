@@ -1131,15 +1131,48 @@ def test_amp_runs_training_steps_in_bfloat16_and_keeps_float32_weights(parts):
     assert seen32 == {torch.float32} and seen16 == {torch.bfloat16}
     assert w32 == w16 == {torch.float32}
     assert np.isfinite(bf16).all() and bf16 != fp32
-    assert "amp" in evlp.train_fields("tokenizer") and "amp" in evlp.train_fields("planner_sft")
-    # the planner: its linear layers in bfloat16, attention in float32 (the CPU attention backward is slow in bf16)
-    model, seen = evlp.EVLP(evlp.replace(cfg, amp=True), tok, sem), {}
-    model.blocks[0].attn.proj.register_forward_hook(lambda m, i, o: seen.update(attention=i[0].dtype))
-    model.blocks[0].mlp[0].register_forward_hook(lambda m, i, o: seen.update(mlp=o.dtype))
+    assert "amp" in evlp.train_fields("tokenizer") and "amp_attention" in evlp.train_fields("planner_sft")
+    # the planner: its linear layers in bfloat16; attention too (amp_attention), or float32 as sessions 47-68 trained
+    for amp_attention, dtype in ((True, torch.bfloat16), (False, torch.float32)):
+        model, seen = evlp.EVLP(evlp.replace(cfg, amp=True, amp_attention=amp_attention), tok, sem), {}
+        model.blocks[0].attn.proj.register_forward_hook(lambda m, i, o: seen.update(attention=i[0].dtype))
+        model.blocks[0].mlp[0].register_forward_hook(lambda m, i, o: seen.update(mlp=o.dtype))
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            loss = evlp.sft_loss(model, evlp.batch_of(D, torch.arange(4)))[0]
+        loss.backward()
+        assert seen == {"attention": dtype, "mlp": torch.bfloat16} and torch.isfinite(loss)
+
+
+def test_bfloat16_attention_matches_the_fused_float32_kernel_and_never_attends_a_masked_key():
+    """amp_attention's explicit bfloat16 matmuls under autocast give the fused float32 kernel's output to bfloat16's
+    precision, with the causal + segment block mask and padded keys; outside autocast the fused kernel runs as before;
+    a value on a masked key cannot leak into any output."""
+    torch.manual_seed(0)
+    att = evlp.Attention(32, 4, amp_matmuls=True)
+    x = torch.randn(3, 10, 32)
+    valid = torch.ones(3, 10, dtype=torch.bool)
+    valid[1, 7:] = False   # padded keys
+    mask = evlp.block_mask([1, 1, 1, -1, -1, -1, evlp.QUERY, evlp.QUERY, -1, -1], valid)
+    ref = evlp.Attention.forward(att, x, mask)
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        loss = evlp.sft_loss(model, evlp.batch_of(D, torch.arange(4)))[0]
-    loss.backward()
-    assert seen == {"attention": torch.float32, "mlp": torch.bfloat16} and torch.isfinite(loss)
+        y = att(x, mask)
+    assert y.dtype == torch.bfloat16 and (y.float() - ref).abs().max() < 0.05
+    with torch.no_grad():
+        fused = torch.nn.functional.scaled_dot_product_attention(
+            *att.qkv(x).view(3, 10, 3, 4, 8).permute(2, 0, 3, 1, 4), attn_mask=mask)
+    assert torch.allclose(ref, att.proj(fused.transpose(1, 2).reshape(3, 10, 32)))   # no autocast: the fused kernel
+    x2 = x.clone()
+    x2[1, 8] += 100.0   # a padded key of row 1: its value must not reach any of row 1's outputs
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y2 = att(x2, mask)
+    assert torch.equal(y2[1, :8], y[1, :8]) and torch.equal(y2[0], y[0])
+    cfg = evlp.Config()
+    old = evlp.asdict(evlp.replace(cfg, amp=True))
+    del old["amp_attention"]   # an autocast run of sessions 47-68: float32 attention
+    assert evlp.config_from_dict(old).amp_attention is False
+    assert evlp.config_from_dict(evlp.asdict(evlp.replace(cfg, amp=True))).amp_attention is True
+    # a float32 run attends in float32 whatever the field says, so runs stored before it match today's float32 config
+    assert evlp.config_diff(evlp.asdict(evlp.replace(cfg, amp=False, amp_attention=False)), evlp.replace(cfg, amp=False)) == {}
 
 
 class _RandomTextSystem(evlp.System):
