@@ -157,20 +157,25 @@ def main_intro(r):
 
 
 MAIN_BF16 = ("Since session 68 the default autocasts the training steps in bfloat16 where the CPU has bfloat16 units "
-             "(`Config.amp`'s default, `evlp.native_bf16()`: AVX512-BF16 or AMX; weights, attention, the held-out "
-             "measurements and evaluation stay float32) and stays float32 elsewhere, so the main job above, on the AVX2 "
-             "host, is unchanged. This is the same command in a fresh clone (no `runs/`, nothing copied) with nothing else "
-             "running, on the AVX-512 AMD host in session 68 (its results file renamed from pipeline_default.json). ")
+             "(`Config.amp`'s default, `evlp.native_bf16()`: AVX512-BF16 or AMX; weights, the held-out measurements and "
+             "evaluation stay float32) and stays float32 elsewhere, so the main job above, on the AVX2 host, is unchanged; "
+             "since session 69 attention under autocast runs in bfloat16 too, as explicit matmuls (`Config.amp_attention`; "
+             "the fused CPU kernel it replaces is slow in bfloat16, so sessions 47-68 attended in float32). This is the "
+             "same command in a fresh clone (no `runs/`, nothing copied) with nothing else running, on the AVX-512 AMD host "
+             "in session 69 (its results file renamed from pipeline_default.json). ")
 
 
 def main_bf16_intro(r):
-    """MAIN_BF16, and whether the run repeats default_amp_amd67 (`--amp true` by hand, session 67)."""
-    twin = same_run(r, "pipeline_default_amp_amd67.json")
-    return MAIN_BF16 + ("Every held-out and closed-loop number equals default_amp_amd67's (`python evlp.py --name "
-                        "default_amp_amd67 --amp true`, session 67; the section \"bfloat16 autocast at today's default "
-                        f"on the AVX-512 host\"): the new default is that run, bit for bit, in {r['seconds']['total']:,.0f} "
-                        f"s against its {twin['seconds']['total']:,.0f} (SFT {r['seconds']['planner_sft']:.0f} s against "
-                        f"{twin['seconds']['planner_sft']:.0f}: the same work, the VM's speed of the hour). " if twin else "")
+    """MAIN_BF16, and the same command in session 68, when attention was float32 (default_amp_amd67's twin)."""
+    before = load("pipeline_default_amd68.json")
+    return MAIN_BF16 + (f"In session 68, attention float32, it took {before['seconds']['total']:,.0f} s (SFT "
+                        f"{before['seconds']['planner_sft']:.0f} s, pretraining {before['seconds']['planner_pretrain']:.0f}, "
+                        f"semantic {before['seconds']['semantic']:.0f}) against {r['seconds']['total']:,.0f} s here (SFT "
+                        f"{r['seconds']['planner_sft']:.0f}, {r['seconds']['planner_pretrain']:.0f}, "
+                        f"{r['seconds']['semantic']:.0f}), SR {before['eval']['sr_mean']:.3f} against "
+                        f"{r['eval']['sr_mean']:.3f}: another rounding, so another run of the same seed (`results/"
+                        "pipeline_default_amd68.json`, bit for bit default_amp_amd67 of the section \"bfloat16 autocast at "
+                        "today's default on the AVX-512 host\", where all five seeds of both are). " if before else "")
 
 
 MAIN_INTEL = ("`python evlp.py` on the Intel Xeon in session 23 (7a2b5f8's code), the README's main job until session 28: "
@@ -1607,14 +1612,15 @@ AMP_TODAY_INTRO = (
     "target in a slower hour. So session 68 made autocast the default where the CPU has bfloat16 units (elsewhere, as "
     "on the AVX2 host, it is emulated and the default stays float32), and not the 6,200 steps: they leave no room "
     "for the VM's slow hours.")
-AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67"),
-             (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67"),
-             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68"),
-             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68"),
-             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67"))
+AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69"),
+             (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67", "default_s1_amd69"),
+             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69"),
+             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68", "default_s3_amd69"),
+             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67", "default_s4_amd69"))
 # seed, float32 run (a pipeline run, a table file holding it as evlp_rsft/seedS, or None: none on this host), autocast
-# (`--amp true`; the plain command here since session 68), autocast with 6,200 SFT steps; all on the AVX-512 host
-AMP_LABELS = ("float32", "`--amp true`", "`--amp true --sft_steps 6200`")
+# (`--amp true`; the plain command here in session 68), autocast with 6,200 SFT steps, both with float32 attention;
+# autocast with bfloat16 attention (the plain command here since session 69); all on the AVX-512 host
+AMP_LABELS = ("float32", "autocast", "autocast, 6,200 SFT steps", "autocast, bfloat16 attention")
 TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "planner_pretrain"), ("SFT", "planner_sft"),
          ("RSFT", "planner_rsft"), ("policy", "policy_multimodal"), ("eval", "eval"))
 
@@ -1622,7 +1628,7 @@ TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "pla
 def amp_today():
     """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (sessions 67-68); with
     autocast also with the time it saves given to SFT steps, where those runs have finished."""
-    oracle = {k: v for n in (66, 67, 68) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
+    oracle = {k: v for n in (66, 67, 68, 69) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
 
     def cell(seed, n):   # (name, table row) of one variant, None where its run or oracle-actor entry is missing
         if n is None:
@@ -1638,9 +1644,9 @@ def amp_today():
     seeds = [(seed, cells) for seed, cells in seeds if cells[1]]   # the seeds whose autocast run has finished
     if len(seeds) < 3:
         return []
-    files = [c[i][0].strip("`") for _, c in seeds for i in (1, 2) if c[i]]
+    files = [c[i][0].strip("`") for _, c in seeds for i in (1, 2, 3) if c[i]]
     out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{" + ",".join(files)
-           + "}.json`, `results/oracle_actor_amd{67,68}.json`)", AMP_TODAY_INTRO, "",
+           + "}.json`, `results/oracle_actor_amd{67,68,69}.json`)", AMP_TODAY_INTRO, "",
            header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
                   "subgoal PSNR", "lowest family", "SR", "oracle-actor SR")]
     for seed, cells in seeds:
@@ -1661,14 +1667,15 @@ def amp_today():
         return (f"at seeds {', '.join(str(p[0]) for p in pairs)}: SR {diff('sr')} (mean {mean('sr', 1):.3f} against "
                 f"{mean('sr', 2):.3f}), oracle actor {diff('oracle')}, plan exact {diff('exact')}")
     totals = lambda i: ", ".join(f(c[i][1]["seconds"], 0) for _, c in seeds if c[i])
-    timed = [(a, b) for _, a, b in both(1, 0) if "stage_seconds" in b]   # float32 pipeline runs time their stages
-    total = lambda k, s: sum(p[k]["stage_seconds"][s] for p in timed)
-    speed = ", ".join(f"{k} {total(1, s) / total(0, s):.2f}x" for k, s in TIMED)
+    def speed(i, j):   # each stage's speed-up of variant i over j, summed over the seeds where both timed their stages
+        timed = [(a, b) for _, a, b in both(i, j) if "stage_seconds" in b]   # float32 table rows do not
+        total = lambda k, s: sum(p[k]["stage_seconds"][s] for p in timed)
+        return ", ".join(f"{k} {total(1, s) / total(0, s):.2f}x" for k, s in TIMED)
     amp = [c[1][1]["sr_mean"] for _, c in seeds]
     out += ["", f"Autocast minus float32 {compare(1, 0)}. Autocast at every seed {', '.join(str(s) for s, _ in seeds)}: "
             f"SR {statistics.mean(amp):.3f} +- {statistics.pstdev(amp):.3f}, seconds in all {totals(1)} (target 1,200; "
             f"float32 {totals(0)}, - where a run took stages from another); each stage's speed-up where float32 timed its "
-            f"stages: {speed}."]
+            f"stages: {speed(1, 0)}."]
     prof = load("profile_flops_amp_amd67.json")   # the same steps in both dtypes, in alternating rounds
     if prof:
         st = prof["flops"]["stages"]
@@ -1679,6 +1686,11 @@ def amp_today():
         sft = [b["sr_mean"] for _, b, _ in both(2, 1)]
         out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200 {compare(2, 1)}; "
                     f"SR {statistics.mean(sft):.3f} +- {statistics.pstdev(sft):.3f}, seconds in all {totals(2)}.")
+    if len(both(3, 1)) >= 3:
+        attn = [b["sr_mean"] for _, b, _ in both(3, 1)]
+        out[-1] += (f" With attention in bfloat16 too (session 69's default there), minus float32 attention {compare(3, 1)}; "
+                    f"SR {statistics.mean(attn):.3f} +- {statistics.pstdev(attn):.3f}, seconds in all {totals(3)}; each "
+                    f"stage's speed-up over float32 attention: {speed(3, 1)}.")
     return out
 
 
@@ -2408,8 +2420,9 @@ def targets():
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     s1_66 = load("pipeline_default_s1_amd66.json")
     amp_runs = lambda i: [(seed, names[i], load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
-    autocast, autocast_sft = ([(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2))   # sessions 67-68, and
-    autocast, autocast_sft = (runs if len(runs) >= 3 else [] for runs in (autocast, autocast_sft))   # ... 6,200 SFT steps
+    # sessions 67-68, ... with 6,200 SFT steps, session 69's bfloat16 attention (the default there since)
+    autocast, autocast_sft, bf16_attn = ([(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2, 3))
+    autocast, autocast_sft, bf16_attn = (runs if len(runs) >= 3 else [] for runs in (autocast, autocast_sft, bf16_attn))
     amp_seeds = lambda runs: ", ".join(str(s) for s, _, _ in runs)
     amp_files = lambda runs: "pipeline_{" + ",".join(n for _, n, _ in runs) + "}.json"
 
@@ -2438,12 +2451,12 @@ def targets():
     lp = loc["stages"]["planner_pretrain"] if loc else None
     today5 = [load(f"pipeline_{n}.json") for n in TODAY_RUNS]   # today's default at seeds 0-4 (seed 0: the main job)
     sft5200 = today5[:3]   # ... and at seeds 0-2, session 54's pairs
-    bf16 = load("pipeline_default_amd68.json")   # the main job where the default autocasts (session 68)
+    bf16 = load("pipeline_default_amd69.json")   # the main job where the default autocasts (session 69)
     rows = [
         ("default pipeline (`python evlp.py`)", "<= 1200 s", f"{sec['total']:.0f} s", ok(sec["total"] <= 1200), "pipeline_default.json"),
-        *([("... on a CPU with bfloat16 units, where the default autocasts since session 68: `python evlp.py` on the AMD "
-            "EPYC @ 2596 MHz with AVX-512 BF16", "<= 1200 s", f"{bf16['seconds']['total']:.0f} s",
-            ok(bf16["seconds"]["total"] <= 1200), "pipeline_default_amd68.json")] if bf16 else []),
+        *([("... on a CPU with bfloat16 units, where the default autocasts since session 68 (attention too since session 69): "
+            "`python evlp.py` on the AMD EPYC @ 2596 MHz with AVX-512 BF16", "<= 1200 s", f"{bf16['seconds']['total']:.0f} s",
+            ok(bf16["seconds"]["total"] <= 1200), "pipeline_default_amd69.json")] if bf16 else []),
         *([("... today's default at seeds 3 and 4, from scratch in session 55 (`python evlp.py --name default_sS_amd55 --seed S`)",
             "<= 1200 s", " / ".join(f"{r['seconds']['total']:.0f} s" for r in today5[3:]),
             ok(max(r["seconds"]["total"] for r in today5[3:]) <= 1200), "pipeline_default_s{3,4}_amd55.json")]
@@ -2469,6 +2482,8 @@ def targets():
                      "default there: `python evlp.py --name default_sS_amd68 --seed S`)", autocast),
         *amp_seconds_row(f"... and with the time it saves given to SFT, 6,200 steps (`... --sft_steps 6200`, sessions 67-68), "
                      f"seeds {amp_seeds(autocast_sft)}", autocast_sft),
+        *amp_seconds_row(f"... with attention in bfloat16 too, the default there since session 69 (`python evlp.py`, "
+                     f"`python evlp.py --name default_sS_amd69 --seed S`), seeds {amp_seeds(bf16_attn)}", bf16_attn),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2485,10 +2500,10 @@ def targets():
         ("EVLP RSFT closed-loop SR (`python evlp.py`, seed 0)", ">= 0.90 mean, every family >= 0.80",
          f"{ev['sr_mean']:.3f} (lowest family {min(ev['sr_family'].values()):.2f})",
          ok(ev["sr_mean"] >= 0.9 and min(ev["sr_family"].values()) >= 0.8), "pipeline_default.json"),
-        *([("... `python evlp.py` on the CPU with bfloat16 units (autocast, session 68)", "(same)",
+        *([("... `python evlp.py` on the CPU with bfloat16 units (autocast, attention too, session 69)", "(same)",
             f"{bf16['eval']['sr_mean']:.3f} (lowest family {min(bf16['eval']['sr_family'].values()):.2f})",
             ok(bf16["eval"]["sr_mean"] >= 0.9 and min(bf16["eval"]["sr_family"].values()) >= 0.8),
-            "pipeline_default_amd68.json")] if bf16 else []),
+            "pipeline_default_amd69.json")] if bf16 else []),
         *([("... today's default, three seeds on the AMD (the main job; `python evlp.py --name tokb16_sft5200_sS_amd54 "
             "--seed S --tok_batch 16 --sft_steps 5200` for S = 1, 2, session 54)", "(same)",
             f"{pm([r['eval']['sr_mean'] for r in sft5200])} (lowest family "
@@ -2519,6 +2534,8 @@ def targets():
                 "sessions 67-68 (the default there since session 68)", autocast),
         *amp_sr_row(f"... and with 6,200 SFT steps (`--sft_steps 6200`) at seeds {amp_seeds(autocast_sft)}, sessions 67-68",
                 autocast_sft),
+        *amp_sr_row(f"... with attention in bfloat16 too (the default there since session 69) at seeds "
+                    f"{amp_seeds(bf16_attn)}", bf16_attn),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
@@ -2582,8 +2599,8 @@ def report():
     def sections(fn, names):   # one study written to several files, e.g. word_errors*.json
         return [section(lambda r, n=n: fn(r, n), n) for n in names]
     paper = [targets(), world(), section(lambda r: pipeline(r, intro=main_intro(r)), "pipeline_default.json"),
-             section(lambda r: pipeline(r, "pipeline_default_amd68.json", "The main job on a CPU with bfloat16 units",
-                                        main_bf16_intro(r)), "pipeline_default_amd68.json"),
+             section(lambda r: pipeline(r, "pipeline_default_amd69.json", "The main job on a CPU with bfloat16 units",
+                                        main_bf16_intro(r)), "pipeline_default_amd69.json"),
              paired_seeds("Today's default against session 27-54's", TODAY_PAIRS, "sft_steps", TODAY_SEEDS)
              if all(load(f"pipeline_{n}.json") for n in TODAY_RUNS) else [],
              paired_seeds("RSFT against SFT only at today's default", TODAY_SFT_PAIRS, "rl", TODAY_SFT),
