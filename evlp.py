@@ -57,7 +57,7 @@ class Config:
     device: str = "cpu"             # cpu | cuda | mps
     threads: int = 2                # torch CPU threads
     amp: bool = field(default_factory=native_bf16)  # not in the paper: bfloat16 autocast in the training steps, weights
-                                    # kept float32; by default on where the CPU has bfloat16 units (there 1.5-1.7x faster,
+                                    # kept float32; by default on where the CPU has bfloat16 units (there 1.2-2x faster,
                                     # SR alike: README), float32 elsewhere; evaluation is float32 either way
     amp_attention: bool = True      # under amp, attention in bfloat16 too, as explicit matmuls (the CPU's fused attention
                                     # is slow in bfloat16); False: float32 fused attention, as sessions 47-68 trained
@@ -366,7 +366,7 @@ class Attention(nn.Module):
                 k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
             cache["k"], cache["v"] = k, v
         if self.amp_matmuls and torch.is_autocast_enabled(x.device.type):
-            # --amp: bfloat16 matmuls, the softmax in float32 (autocast's rule); 2x faster than the fused kernel here
+            # --amp: bfloat16 matmuls, the softmax in float32 (autocast's rule); SFT's step 1.97x float32's, not 1.66x
             att = (q @ k.transpose(-2, -1)) * (C // self.n_head) ** -0.5 + additive_mask(mask)   # (B, h, T, S)
             y = att.softmax(-1) @ v
         else:

@@ -1611,7 +1611,12 @@ AMP_TODAY_INTRO = (
     "at seed 0), the direction of the budget bullet (more SFT steps raise SR), but seed 3's run took 1,272 s, over the "
     "target in a slower hour. So session 68 made autocast the default where the CPU has bfloat16 units (elsewhere, as "
     "on the AVX2 host, it is emulated and the default stays float32), and not the 6,200 steps: they leave no room "
-    "for the VM's slow hours.")
+    "for the VM's slow hours. Session 69 put attention under autocast too, as explicit bfloat16 matmuls "
+    "(`Config.amp_attention`, the default since; the fused CPU kernel those runs used is slow in bfloat16), and trained the five seeds again with the "
+    "plain command (`python evlp.py` in a fresh worktree, renamed default_amd69, and `python evlp.py --name "
+    "default_sS_amd69 --seed S`; oracle actor into `results/oracle_actor_amd69.json`), one after the other with nothing "
+    "else running: the last row of each seed, compared with the float32-attention autocast runs at the end (the "
+    "autocast commands above repeat their runs at later commits with `--amp_attention false`).")
 AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69"),
              (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67", "default_s1_amd69"),
              (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69"),
@@ -1677,11 +1682,12 @@ def amp_today():
             f"float32 {totals(0)}, - where a run took stages from another); each stage's speed-up where float32 timed its "
             f"stages: {speed(1, 0)}."]
     prof = load("profile_flops_amp_amd67.json")   # the same steps in both dtypes, in alternating rounds
+    prof69 = load("profile_flops_amp_amd69.json")   # ... with bfloat16 attention (session 69)
+    speedups = lambda p: ", ".join(f"{k} {p['flops']['stages'][s]['amp_speedup']:.2f}x" for k, s in TIMED
+                                   if s in p["flops"]["stages"])
     if prof:
-        st = prof["flops"]["stages"]
         out[-1] += (f" Free of the drift, each stage's step in both dtypes in alternating rounds (`{prof['command']}`, "
-                    "`results/profile_flops_amp_amd67.json`, on seed 0's weights and demos): "
-                    + ", ".join(f"{k} {st[s]['amp_speedup']:.2f}x" for k, s in TIMED if s in st) + ".")
+                    f"`results/profile_flops_amp_amd67.json`, on seed 0's weights and demos): {speedups(prof)}.")
     if len(both(2, 1)) >= 3:
         sft = [b["sr_mean"] for _, b, _ in both(2, 1)]
         out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200 {compare(2, 1)}; "
@@ -1691,6 +1697,11 @@ def amp_today():
         out[-1] += (f" With attention in bfloat16 too (session 69's default there), minus float32 attention {compare(3, 1)}; "
                     f"SR {statistics.mean(attn):.3f} +- {statistics.pstdev(attn):.3f}, seconds in all {totals(3)}; each "
                     f"stage's speed-up over float32 attention: {speed(3, 1)}.")
+        if prof and prof69:
+            out[-1] += (f" Free of the drift again, autocast with bfloat16 attention against float32 (`{prof69['command']}`, "
+                        f"on default_amd69's weights): {speedups(prof69)}; the tokenizer and policy, which have no "
+                        "transformer attention and did not change, show how far these ratios move between two runs of "
+                        "the script.")
     return out
 
 
@@ -2478,8 +2489,8 @@ def targets():
         *([(f"... there at seed 1, session 66 (`{s1_66['command']}`)", "<= 1200 s", f"{s1_66['seconds']['total']:.0f} s",
             ok(s1_66["seconds"]["total"] <= 1200), "pipeline_default_s1_amd66.json")] if s1_66 else []),
         *amp_seconds_row(f"... there with bfloat16 autocast at seeds {amp_seeds(autocast)}, sessions 67-68 (`python evlp.py "
-                     "--name default_amp_amd67 --amp true`, `--name default_amp_sS_amd67 --seed S`; since session 68 the "
-                     "default there: `python evlp.py --name default_sS_amd68 --seed S`)", autocast),
+                     "--name default_amp_amd67 --amp true`, `--name default_amp_sS_amd67 --seed S`; session 68's "
+                     "default there, attention float32: `python evlp.py --name default_sS_amd68 --seed S`)", autocast),
         *amp_seconds_row(f"... and with the time it saves given to SFT, 6,200 steps (`... --sft_steps 6200`, sessions 67-68), "
                      f"seeds {amp_seeds(autocast_sft)}", autocast_sft),
         *amp_seconds_row(f"... with attention in bfloat16 too, the default there since session 69 (`python evlp.py`, "
@@ -2531,7 +2542,7 @@ def targets():
             ok(min(e["sr_mean"] for e in amp_sr) >= 0.9), "pipeline_default_amp_{amd47,s1_amd48,s2_amd48}.json")]
           if len(amp_sr) == 3 else []),
         *amp_sr_row(f"... today's default with bfloat16 autocast at seeds {amp_seeds(autocast)} on the AVX-512 AMD host, "
-                "sessions 67-68 (the default there since session 68)", autocast),
+                "sessions 67-68, attention float32 (the default there in session 68)", autocast),
         *amp_sr_row(f"... and with 6,200 SFT steps (`--sft_steps 6200`) at seeds {amp_seeds(autocast_sft)}, sessions 67-68",
                 autocast_sft),
         *amp_sr_row(f"... with attention in bfloat16 too (the default there since session 69) at seeds "

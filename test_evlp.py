@@ -1117,7 +1117,7 @@ def test_loss_trace_is_deterministic_for_a_seed_and_a_probe_leaves_it_alone(part
 def test_amp_runs_training_steps_in_bfloat16_and_keeps_float32_weights(parts):
     """--amp true: the convolutions of a training step compute in bfloat16 under autocast, the weights and their
     updates stay float32, and the loss trace differs from float32's (other rounding) yet stays finite; the planner's
-    attention stays float32."""
+    attention runs in bfloat16 with amp_attention, in float32 without."""
     cfg, D, tok, sem = parts
     def trace(amp):
         torch.manual_seed(0)
