@@ -1616,16 +1616,21 @@ AMP_TODAY_INTRO = (
     "plain command (`python evlp.py` in a fresh worktree, renamed default_amd69, and `python evlp.py --name "
     "default_sS_amd69 --seed S`; oracle actor into `results/oracle_actor_amd69.json`), one after the other with nothing "
     "else running: the last row of each seed, compared with the float32-attention autocast runs at the end (the "
-    "autocast commands above repeat their runs at later commits with `--amp_attention false`).")
-AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69"),
-             (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67", "default_s1_amd69"),
-             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69"),
-             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68", "default_s3_amd69"),
-             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67", "default_s4_amd69"))
+    "autocast commands above repeat their runs at later commits with `--amp_attention false`); then 6,200 SFT steps "
+    "with bfloat16 attention at seeds 0-2 (`python evlp.py --name amp_sft6200_amd69 --sft_steps 6200`, `... --name "
+    "amp_sft6200_sS_amd69 --seed S ...`), the last row of those seeds.")
+AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69", "amp_sft6200_amd69"),
+             (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67", "default_s1_amd69",
+              "amp_sft6200_s1_amd69"),
+             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69", "amp_sft6200_s2_amd69"),
+             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68", "default_s3_amd69", None),
+             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67", "default_s4_amd69", None))
 # seed, float32 run (a pipeline run, a table file holding it as evlp_rsft/seedS, or None: none on this host), autocast
 # (`--amp true`; the plain command here in session 68), autocast with 6,200 SFT steps, both with float32 attention;
-# autocast with bfloat16 attention (the plain command here since session 69); all on the AVX-512 host
-AMP_LABELS = ("float32", "autocast", "autocast, 6,200 SFT steps", "autocast, bfloat16 attention")
+# autocast with bfloat16 attention (the plain command here since session 69), and with 6,200 SFT steps (seeds 0-2);
+# all on the AVX-512 host
+AMP_LABELS = ("float32", "autocast", "autocast, 6,200 SFT steps", "autocast, bfloat16 attention",
+              "autocast, bfloat16 attention, 6,200 SFT steps")
 TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "planner_pretrain"), ("SFT", "planner_sft"),
          ("RSFT", "planner_rsft"), ("policy", "policy_multimodal"), ("eval", "eval"))
 
@@ -1649,7 +1654,7 @@ def amp_today():
     seeds = [(seed, cells) for seed, cells in seeds if cells[1]]   # the seeds whose autocast run has finished
     if len(seeds) < 3:
         return []
-    files = [c[i][0].strip("`") for _, c in seeds for i in (1, 2, 3) if c[i]]
+    files = [c[i][0].strip("`") for _, c in seeds for i in (1, 2, 3, 4) if c[i]]
     out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{" + ",".join(files)
            + "}.json`, `results/oracle_actor_amd{67,68,69}.json`)", AMP_TODAY_INTRO, "",
            header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
@@ -1702,6 +1707,10 @@ def amp_today():
                         f"on default_amd69's weights): {speedups(prof69)}; the tokenizer and policy, which have no "
                         "transformer attention and did not change, show how far these ratios move between two runs of "
                         "the script.")
+    if len(both(4, 3)) >= 3:
+        sft = [b["sr_mean"] for _, b, _ in both(4, 3)]
+        out[-1] += (f" With bfloat16 attention and 6,200 SFT steps, minus bfloat16 attention at 5,200 {compare(4, 3)}; "
+                    f"SR {statistics.mean(sft):.3f} +- {statistics.pstdev(sft):.3f}, seconds in all {totals(4)}.")
     return out
 
 
@@ -2430,10 +2439,10 @@ def targets():
     s4 = (load("table1_tokb16.json") or {"runs": {}})["runs"].get("evlp_rsft/seed4")   # trained from scratch there (session 66)
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     s1_66 = load("pipeline_default_s1_amd66.json")
-    amp_runs = lambda i: [(seed, names[i], load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
+    amp_runs = lambda i: [(seed, names[i], names[i] and load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
     # sessions 67-68, ... with 6,200 SFT steps, session 69's bfloat16 attention (the default there since)
-    autocast, autocast_sft, bf16_attn = ([(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2, 3))
-    autocast, autocast_sft, bf16_attn = (runs if len(runs) >= 3 else [] for runs in (autocast, autocast_sft, bf16_attn))
+    variants = [[(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2, 3, 4)]
+    autocast, autocast_sft, bf16_attn, bf16_sft = (runs if len(runs) >= 3 else [] for runs in variants)
     amp_seeds = lambda runs: ", ".join(str(s) for s, _, _ in runs)
     amp_files = lambda runs: "pipeline_{" + ",".join(n for _, n, _ in runs) + "}.json"
 
@@ -2495,6 +2504,8 @@ def targets():
                      f"seeds {amp_seeds(autocast_sft)}", autocast_sft),
         *amp_seconds_row(f"... with attention in bfloat16 too, the default there since session 69 (`python evlp.py`, "
                      f"`python evlp.py --name default_sS_amd69 --seed S`), seeds {amp_seeds(bf16_attn)}", bf16_attn),
+        *amp_seconds_row(f"... and with 6,200 SFT steps (`python evlp.py --name amp_sft6200_sS_amd69 --seed S --sft_steps "
+                     f"6200`, session 69), seeds {amp_seeds(bf16_sft)}", bf16_sft),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2547,6 +2558,7 @@ def targets():
                 autocast_sft),
         *amp_sr_row(f"... with attention in bfloat16 too (the default there since session 69) at seeds "
                     f"{amp_seeds(bf16_attn)}", bf16_attn),
+        *amp_sr_row(f"... and with 6,200 SFT steps at seeds {amp_seeds(bf16_sft)}, session 69", bf16_sft),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
