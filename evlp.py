@@ -353,10 +353,10 @@ def additive_mask(mask):
 
 
 class Attention(nn.Module):
-    def __init__(self, d, n_head, amp_matmuls=False):
+    def __init__(self, d, n_head, amp_attention=False):
         super().__init__()
         self.qkv, self.proj, self.n_head = nn.Linear(d, 3 * d), nn.Linear(d, d), n_head
-        self.amp_matmuls = amp_matmuls            # Config.amp_attention
+        self.amp_attention = amp_attention        # under autocast: bfloat16 matmuls, not the fused kernel
 
     def forward(self, x, mask, cache=None):
         B, T, C = x.shape
@@ -365,7 +365,7 @@ class Attention(nn.Module):
             if "k" in cache:
                 k, v = torch.cat([cache["k"], k], 2), torch.cat([cache["v"], v], 2)
             cache["k"], cache["v"] = k, v
-        if self.amp_matmuls and torch.is_autocast_enabled(x.device.type):
+        if self.amp_attention and torch.is_autocast_enabled(x.device.type):
             # --amp: bfloat16 matmuls, the softmax in float32 (autocast's rule); SFT's step 1.97x float32's, not 1.66x
             att = (q @ k.transpose(-2, -1)) * (C // self.n_head) ** -0.5 + additive_mask(mask)   # (B, h, T, S)
             y = att.softmax(-1) @ v
@@ -376,9 +376,9 @@ class Attention(nn.Module):
 
 
 class Block(nn.Module):
-    def __init__(self, d, n_head, amp_matmuls=False):
+    def __init__(self, d, n_head, amp_attention=False):
         super().__init__()
-        self.ln1, self.attn, self.ln2 = nn.LayerNorm(d), Attention(d, n_head, amp_matmuls), nn.LayerNorm(d)
+        self.ln1, self.attn, self.ln2 = nn.LayerNorm(d), Attention(d, n_head, amp_attention), nn.LayerNorm(d)
         self.mlp = nn.Sequential(nn.Linear(d, 4 * d), nn.GELU(), nn.Linear(4 * d, d))
 
     def forward(self, x, mask, cache=None):

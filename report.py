@@ -1677,6 +1677,7 @@ def amp_today():
         return (f"at seeds {', '.join(str(p[0]) for p in pairs)}: SR {diff('sr')} (mean {mean('sr', 1):.3f} against "
                 f"{mean('sr', 2):.3f}), oracle actor {diff('oracle')}, plan exact {diff('exact')}")
     totals = lambda i: ", ".join(f(c[i][1]["seconds"], 0) for _, c in seeds if c[i])
+
     def speed(i, j):   # each stage's speed-up of variant i over j, summed over the seeds where both timed their stages
         timed = [(a, b) for _, a, b in both(i, j) if "stage_seconds" in b]   # float32 table rows do not
         total = lambda k, s: sum(p[k]["stage_seconds"][s] for p in timed)
@@ -1693,24 +1694,23 @@ def amp_today():
     if prof:
         out[-1] += (f" Free of the drift, each stage's step in both dtypes in alternating rounds (`{prof['command']}`, "
                     f"`results/profile_flops_amp_amd67.json`, on seed 0's weights and demos): {speedups(prof)}.")
+
+    def versus(i, j, what, against):   # " With <what>, minus <against> at seeds ...; SR m +- s, seconds in all ..."
+        sr = [a["sr_mean"] for _, a, _ in both(i, j)]
+        return (f" With {what}, minus {against} {compare(i, j)}; SR {statistics.mean(sr):.3f} +- "
+                f"{statistics.pstdev(sr):.3f}, seconds in all {totals(i)}")
     if len(both(2, 1)) >= 3:
-        sft = [b["sr_mean"] for _, b, _ in both(2, 1)]
-        out[-1] += (f" With the saved time given to SFT (6,200 steps against 5,200), minus autocast at 5,200 {compare(2, 1)}; "
-                    f"SR {statistics.mean(sft):.3f} +- {statistics.pstdev(sft):.3f}, seconds in all {totals(2)}.")
+        out[-1] += versus(2, 1, "the saved time given to SFT (6,200 steps against 5,200)", "autocast at 5,200") + "."
     if len(both(3, 1)) >= 3:
-        attn = [b["sr_mean"] for _, b, _ in both(3, 1)]
-        out[-1] += (f" With attention in bfloat16 too (session 69's default there), minus float32 attention {compare(3, 1)}; "
-                    f"SR {statistics.mean(attn):.3f} +- {statistics.pstdev(attn):.3f}, seconds in all {totals(3)}; each "
-                    f"stage's speed-up over float32 attention: {speed(3, 1)}.")
+        out[-1] += (versus(3, 1, "attention in bfloat16 too (session 69's default there)", "float32 attention")
+                    + f"; each stage's speed-up over float32 attention: {speed(3, 1)}.")
         if prof and prof69:
             out[-1] += (f" Free of the drift again, autocast with bfloat16 attention against float32 (`{prof69['command']}`, "
                         f"on default_amd69's weights): {speedups(prof69)}; the tokenizer and policy, which have no "
                         "transformer attention and did not change, show how far these ratios move between two runs of "
                         "the script.")
     if len(both(4, 3)) >= 3:
-        sft = [b["sr_mean"] for _, b, _ in both(4, 3)]
-        out[-1] += (f" With bfloat16 attention and 6,200 SFT steps, minus bfloat16 attention at 5,200 {compare(4, 3)}; "
-                    f"SR {statistics.mean(sft):.3f} +- {statistics.pstdev(sft):.3f}, seconds in all {totals(4)}.")
+        out[-1] += versus(4, 3, "bfloat16 attention and 6,200 SFT steps", "bfloat16 attention at 5,200") + "."
     return out
 
 

@@ -1148,7 +1148,7 @@ def test_bfloat16_attention_matches_the_fused_float32_kernel_and_never_attends_a
     precision, with the causal + segment block mask and padded keys; outside autocast the fused kernel runs as before;
     a value on a masked key cannot leak into any output."""
     torch.manual_seed(0)
-    att = evlp.Attention(32, 4, amp_matmuls=True)
+    att = evlp.Attention(32, 4, amp_attention=True)
     x = torch.randn(3, 10, 32)
     valid = torch.ones(3, 10, dtype=torch.bool)
     valid[1, 7:] = False   # padded keys
