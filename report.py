@@ -1563,7 +1563,7 @@ def pipeline_row(m, oracle_actor):
     return {"sr_mean": m["eval"]["sr_mean"], "sr_family": m["eval"]["sr_family"], "oracle_actor": oracle_actor,
             "psnr": m["eval"]["psnr"], "next_state": {"psnr": last["fdm_psnr"]}, "plan_exact": last["plan_exact"],
             "policy": m["stages"]["policy_multimodal"], "seconds": m["seconds"]["total"], "stage_seconds": m["seconds"],
-            "tokenizer_psnr": m["stages"]["tokenizer"]["psnr"]}
+            "tokenizer_psnr": m["stages"]["tokenizer"]["psnr"], "pretrain": m["stages"]["planner_pretrain"]}
 
 
 def host_check_s4(r):
@@ -1618,19 +1618,30 @@ AMP_TODAY_INTRO = (
     "else running: the last row of each seed, compared with the float32-attention autocast runs at the end (the "
     "autocast commands above repeat their runs at later commits with `--amp_attention false`); then 6,200 SFT steps "
     "with bfloat16 attention at seeds 0-2 (`python evlp.py --name amp_sft6200_amd69 --sft_steps 6200`, `... --name "
-    "amp_sft6200_sS_amd69 --seed S ...`), the last row of those seeds.")
-AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69", "amp_sft6200_amd69"),
+    "amp_sft6200_sS_amd69 --seed S ...`), the last row of those seeds. Session 70 added seeds 3 and 4 of those "
+    "(`python evlp.py --name amp_sft6200_sS_amd70 --seed S --sft_steps 6200`; oracle actor into "
+    "`results/oracle_actor_amd70.json`) and tried the other use of the saved time at seeds 0-2, twice the IDM + FDM "
+    "pretraining with SFT at 5,200 steps (`python evlp.py --name pre1600_sS_amd70 --seed S --pretrain_steps 1600`, "
+    "seed 0 named pre1600_amd70), then both at once (`python evlp.py --name pre1600_sft6200_sS_amd70 --seed S "
+    "--pretrain_steps 1600 --sft_steps 6200`), one after the other in a worktree with nothing else running.")
+AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69", "amp_sft6200_amd69",
+              "pre1600_amd70", "pre1600_sft6200_amd70"),
              (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67", "default_s1_amd69",
-              "amp_sft6200_s1_amd69"),
-             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69", "amp_sft6200_s2_amd69"),
-             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68", "default_s3_amd69", None),
-             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67", "default_s4_amd69", None))
+              "amp_sft6200_s1_amd69", "pre1600_s1_amd70", "pre1600_sft6200_s1_amd70"),
+             (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69", "amp_sft6200_s2_amd69",
+              "pre1600_s2_amd70", "pre1600_sft6200_s2_amd70"),
+             (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68", "default_s3_amd69",
+              "amp_sft6200_s3_amd70", None, None),
+             (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67", "default_s4_amd69",
+              "amp_sft6200_s4_amd70", None, None))
 # seed, float32 run (a pipeline run, a table file holding it as evlp_rsft/seedS, or None: none on this host), autocast
 # (`--amp true`; the plain command here in session 68), autocast with 6,200 SFT steps, both with float32 attention;
-# autocast with bfloat16 attention (the plain command here since session 69), and with 6,200 SFT steps (seeds 0-2);
+# autocast with bfloat16 attention (the plain command here since session 69), and with 6,200 SFT steps (seeds 0-2
+# in session 69, 3-4 in session 70), or instead with 1,600 pretraining steps, and with both (session 70, seeds 0-2);
 # all on the AVX-512 host
 AMP_LABELS = ("float32", "autocast", "autocast, 6,200 SFT steps", "autocast, bfloat16 attention",
-              "autocast, bfloat16 attention, 6,200 SFT steps")
+              "autocast, bfloat16 attention, 6,200 SFT steps", "autocast, bfloat16 attention, 1,600 pretraining steps",
+              "autocast, bfloat16 attention, 1,600 pretraining and 6,200 SFT steps")
 TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "planner_pretrain"), ("SFT", "planner_sft"),
          ("RSFT", "planner_rsft"), ("policy", "policy_multimodal"), ("eval", "eval"))
 
@@ -1638,7 +1649,7 @@ TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "pla
 def amp_today():
     """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (sessions 67-68); with
     autocast also with the time it saves given to SFT steps, where those runs have finished."""
-    oracle = {k: v for n in (66, 67, 68, 69) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
+    oracle = {k: v for n in (66, 67, 68, 69, 70) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
 
     def cell(seed, n):   # (name, table row) of one variant, None where its run or oracle-actor entry is missing
         if n is None:
@@ -1654,9 +1665,9 @@ def amp_today():
     seeds = [(seed, cells) for seed, cells in seeds if cells[1]]   # the seeds whose autocast run has finished
     if len(seeds) < 3:
         return []
-    files = [c[i][0].strip("`") for _, c in seeds for i in (1, 2, 3, 4) if c[i]]
+    files = [c[i][0].strip("`") for _, c in seeds for i in range(1, len(c)) if c[i]]
     out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{" + ",".join(files)
-           + "}.json`, `results/oracle_actor_amd{67,68,69}.json`)", AMP_TODAY_INTRO, "",
+           + "}.json`, `results/oracle_actor_amd{67,68,69,70}.json`)", AMP_TODAY_INTRO, "",
            header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
                   "subgoal PSNR", "lowest family", "SR", "oracle-actor SR")]
     for seed, cells in seeds:
@@ -1711,6 +1722,14 @@ def amp_today():
                         "the script.")
     if len(both(4, 3)) >= 3:
         out[-1] += versus(4, 3, "bfloat16 attention and 6,200 SFT steps", "bfloat16 attention at 5,200") + "."
+    if len(both(5, 3)) >= 3:   # the other use of the saved time: twice the IDM + FDM pretraining (session 70)
+        pre = lambda key, k: " / ".join(f"{p[k]['pretrain'][key]:.3f}" for p in both(5, 3))
+        out[-1] += (versus(5, 3, "twice the IDM + FDM pretraining instead (1,600 steps, SFT at 5,200)", "800 pretraining "
+                           "steps") + f". After pretraining, held out: IDM exact {pre('idm_exact', 1)} against "
+                    f"{pre('idm_exact', 2)}, FDM PSNR {pre('fdm_psnr', 1)} against {pre('fdm_psnr', 2)} dB.")
+    if len(both(6, 4)) >= 3:   # ... and both uses of it at once (session 70)
+        out[-1] += (versus(6, 4, "1,600 pretraining steps and 6,200 SFT steps", "6,200 SFT steps after 800 pretraining")
+                    + f"; against 1,600 pretraining steps with SFT at 5,200 {compare(6, 5)}.")
     return out
 
 
@@ -2441,8 +2460,8 @@ def targets():
     s1_66 = load("pipeline_default_s1_amd66.json")
     amp_runs = lambda i: [(seed, names[i], names[i] and load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
     # sessions 67-68, ... with 6,200 SFT steps, session 69's bfloat16 attention (the default there since)
-    variants = [[(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2, 3, 4)]
-    autocast, autocast_sft, bf16_attn, bf16_sft = (runs if len(runs) >= 3 else [] for runs in variants)
+    variants = [[(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2, 3, 4, 5, 6)]
+    autocast, autocast_sft, bf16_attn, bf16_sft, bf16_pre, bf16_both = (runs if len(runs) >= 3 else [] for runs in variants)
     amp_seeds = lambda runs: ", ".join(str(s) for s, _, _ in runs)
     amp_files = lambda runs: "pipeline_{" + ",".join(n for _, n, _ in runs) + "}.json"
 
@@ -2505,7 +2524,11 @@ def targets():
         *amp_seconds_row(f"... with attention in bfloat16 too, the default there since session 69 (`python evlp.py`, "
                      f"`python evlp.py --name default_sS_amd69 --seed S`), seeds {amp_seeds(bf16_attn)}", bf16_attn),
         *amp_seconds_row(f"... and with 6,200 SFT steps (`python evlp.py --name amp_sft6200_sS_amd69 --seed S --sft_steps "
-                     f"6200`, session 69), seeds {amp_seeds(bf16_sft)}", bf16_sft),
+                     f"6200`, sessions 69-70), seeds {amp_seeds(bf16_sft)}", bf16_sft),
+        *amp_seconds_row(f"... or with 1,600 pretraining steps instead (`python evlp.py --name pre1600_sS_amd70 --seed S "
+                     f"--pretrain_steps 1600`, session 70), seeds {amp_seeds(bf16_pre)}", bf16_pre),
+        *amp_seconds_row(f"... and with both (`python evlp.py --name pre1600_sft6200_sS_amd70 --seed S --pretrain_steps 1600 "
+                     f"--sft_steps 6200`, session 70), seeds {amp_seeds(bf16_both)}", bf16_both),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2558,7 +2581,9 @@ def targets():
                 autocast_sft),
         *amp_sr_row(f"... with attention in bfloat16 too (the default there since session 69) at seeds "
                     f"{amp_seeds(bf16_attn)}", bf16_attn),
-        *amp_sr_row(f"... and with 6,200 SFT steps at seeds {amp_seeds(bf16_sft)}, session 69", bf16_sft),
+        *amp_sr_row(f"... and with 6,200 SFT steps at seeds {amp_seeds(bf16_sft)}, sessions 69-70", bf16_sft),
+        *amp_sr_row(f"... or with 1,600 pretraining steps instead at seeds {amp_seeds(bf16_pre)}, session 70", bf16_pre),
+        *amp_sr_row(f"... and with both at seeds {amp_seeds(bf16_both)}, session 70", bf16_both),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
