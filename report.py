@@ -1623,7 +1623,9 @@ AMP_TODAY_INTRO = (
     "`results/oracle_actor_amd70.json`) and tried the other use of the saved time at seeds 0-2, twice the IDM + FDM "
     "pretraining with SFT at 5,200 steps (`python evlp.py --name pre1600_sS_amd70 --seed S --pretrain_steps 1600`, "
     "seed 0 named pre1600_amd70), then both at once (`python evlp.py --name pre1600_sft6200_sS_amd70 --seed S "
-    "--pretrain_steps 1600 --sft_steps 6200`), one after the other in a worktree with nothing else running.")
+    "--pretrain_steps 1600 --sft_steps 6200`), one after the other in a worktree with nothing else running; session 71 "
+    "added seeds 3 and 4 of both at once (`... --name pre1600_sft6200_sS_amd71 ...`; oracle actor into "
+    "`results/oracle_actor_amd71.json`).")
 AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "default_amd69", "amp_sft6200_amd69",
               "pre1600_amd70", "pre1600_sft6200_amd70"),
              (1, "default_s1_amd66", "default_amp_s1_amd67", "amp_sft6200_s1_amd67", "default_s1_amd69",
@@ -1631,13 +1633,13 @@ AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "def
              (2, None, "default_s2_amd68", "amp_sft6200_s2_amd68", "default_s2_amd69", "amp_sft6200_s2_amd69",
               "pre1600_s2_amd70", "pre1600_sft6200_s2_amd70"),
              (3, "table1_tokb16_s3_amd2596.json", "default_s3_amd68", "amp_sft6200_s3_amd68", "default_s3_amd69",
-              "amp_sft6200_s3_amd70", None, None),
+              "amp_sft6200_s3_amd70", None, "pre1600_sft6200_s3_amd71"),
              (4, "table1_tokb16.json", "default_amp_s4_amd67", "amp_sft6200_s4_amd67", "default_s4_amd69",
-              "amp_sft6200_s4_amd70", None, None))
+              "amp_sft6200_s4_amd70", None, "pre1600_sft6200_s4_amd71"))
 # seed, float32 run (a pipeline run, a table file holding it as evlp_rsft/seedS, or None: none on this host), autocast
 # (`--amp true`; the plain command here in session 68), autocast with 6,200 SFT steps, both with float32 attention;
 # autocast with bfloat16 attention (the plain command here since session 69), and with 6,200 SFT steps (seeds 0-2
-# in session 69, 3-4 in session 70), or instead with 1,600 pretraining steps, and with both (session 70, seeds 0-2);
+# in session 69, 3-4 in session 70), or instead with 1,600 pretraining steps (session 70, seeds 0-2), and with both (seeds 0-2 in session 70, 3-4 in 71);
 # all on the AVX-512 host
 AMP_LABELS = ("float32", "autocast", "autocast, 6,200 SFT steps", "autocast, bfloat16 attention",
               "autocast, bfloat16 attention, 6,200 SFT steps", "autocast, bfloat16 attention, 1,600 pretraining steps",
@@ -1649,7 +1651,7 @@ TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "pla
 def amp_today():
     """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (sessions 67-68); with
     autocast also with the time it saves given to SFT steps, where those runs have finished."""
-    oracle = {k: v for n in (66, 67, 68, 69, 70) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
+    oracle = {k: v for n in (66, 67, 68, 69, 70, 71) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
 
     def cell(seed, n):   # (name, table row) of one variant, None where its run or oracle-actor entry is missing
         if n is None:
@@ -1667,7 +1669,7 @@ def amp_today():
         return []
     files = [c[i][0].strip("`") for _, c in seeds for i in range(1, len(c)) if c[i]]
     out = ["### bfloat16 autocast at today's default on the AVX-512 host (`results/pipeline_{" + ",".join(files)
-           + "}.json`, `results/oracle_actor_amd{67,68,69,70}.json`)", AMP_TODAY_INTRO, "",
+           + "}.json`, `results/oracle_actor_amd{67,68,69,70,71}.json`)", AMP_TODAY_INTRO, "",
            header("run", "seed", "config", "total s", *(f"{k} s" for k, _ in TIMED), "tokenizer PSNR", "plan exact",
                   "subgoal PSNR", "lowest family", "SR", "oracle-actor SR")]
     for seed, cells in seeds:
@@ -2528,7 +2530,7 @@ def targets():
         *amp_seconds_row(f"... or with 1,600 pretraining steps instead (`python evlp.py --name pre1600_sS_amd70 --seed S "
                      f"--pretrain_steps 1600`, session 70), seeds {amp_seeds(bf16_pre)}", bf16_pre),
         *amp_seconds_row(f"... and with both (`python evlp.py --name pre1600_sft6200_sS_amd70 --seed S --pretrain_steps 1600 "
-                     f"--sft_steps 6200`, session 70), seeds {amp_seeds(bf16_both)}", bf16_both),
+                     f"--sft_steps 6200`, seeds 3-4 as ..._amd71, sessions 70-71), seeds {amp_seeds(bf16_both)}", bf16_both),
         *([(f"... session 27-54's default on the AMD EPYC @ 2596 MHz with AVX-512, session 47 (`{amd47['command']}`)", "<= 1200 s",
             f"{amd47['seconds']['total']:.0f} s", ok(amd47["seconds"]["total"] <= 1200), "pipeline_default_amd47.json")] if amd47 else []),
         *([(f"... there with bfloat16 autocast (`{amp47['command']}`, not the default)", "<= 1200 s",
@@ -2583,7 +2585,7 @@ def targets():
                     f"{amp_seeds(bf16_attn)}", bf16_attn),
         *amp_sr_row(f"... and with 6,200 SFT steps at seeds {amp_seeds(bf16_sft)}, sessions 69-70", bf16_sft),
         *amp_sr_row(f"... or with 1,600 pretraining steps instead at seeds {amp_seeds(bf16_pre)}, session 70", bf16_pre),
-        *amp_sr_row(f"... and with both at seeds {amp_seeds(bf16_both)}, session 70", bf16_both),
+        *amp_sr_row(f"... and with both at seeds {amp_seeds(bf16_both)}, sessions 70-71", bf16_both),
         *[(f"... {label} (`python evlp.py {n}`)", "(same)", f"{m['mean']:.3f} +- {m['std']:.3f} over {m['n_seeds']} seeds",
            ok(m["mean"] >= 0.9), f"{n}.json") for label, n, m in older if m],
         ("best closed-loop SR of any run", "(same)", f"{f(best['sr_mean'])} ({best_name})",
