@@ -1639,8 +1639,8 @@ AMP_TODAY = ((0, "default_amd65", "default_amp_amd67", "amp_sft6200_amd67", "def
 # seed, float32 run (a pipeline run, a table file holding it as evlp_rsft/seedS, or None: none on this host), autocast
 # (`--amp true`; the plain command here in session 68), autocast with 6,200 SFT steps, both with float32 attention;
 # autocast with bfloat16 attention (the plain command here since session 69), and with 6,200 SFT steps (seeds 0-2
-# in session 69, 3-4 in session 70), or instead with 1,600 pretraining steps (session 70, seeds 0-2), and with both (seeds 0-2 in session 70, 3-4 in 71);
-# all on the AVX-512 host
+# in session 69, 3-4 in 70), or instead with 1,600 pretraining steps (session 70, seeds 0-2), or with both (seeds 0-2
+# in session 70, 3-4 in 71); all on the AVX-512 host
 AMP_LABELS = ("float32", "autocast", "autocast, 6,200 SFT steps", "autocast, bfloat16 attention",
               "autocast, bfloat16 attention, 6,200 SFT steps", "autocast, bfloat16 attention, 1,600 pretraining steps",
               "autocast, bfloat16 attention, 1,600 pretraining and 6,200 SFT steps")
@@ -1649,8 +1649,8 @@ TIMED = (("tokenizer", "tokenizer"), ("semantic", "semantic"), ("pretrain", "pla
 
 
 def amp_today():
-    """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (sessions 67-68); with
-    autocast also with the time it saves given to SFT steps, where those runs have finished."""
+    """Today's default with and without bfloat16 autocast on the AVX-512 host, seed for seed (sessions 67-71); with
+    autocast also with the time it saves given to SFT or pretraining steps, where those runs have finished."""
     oracle = {k: v for n in (66, 67, 68, 69, 70, 71) for k, v in (load(f"oracle_actor_amd{n}.json") or {}).get("runs", {}).items()}
 
     def cell(seed, n):   # (name, table row) of one variant, None where its run or oracle-actor entry is missing
@@ -1729,7 +1729,7 @@ def amp_today():
         out[-1] += (versus(5, 3, "twice the IDM + FDM pretraining instead (1,600 steps, SFT at 5,200)", "800 pretraining "
                            "steps") + f". After pretraining, held out: IDM exact {pre('idm_exact', 1)} against "
                     f"{pre('idm_exact', 2)}, FDM PSNR {pre('fdm_psnr', 1)} against {pre('fdm_psnr', 2)} dB.")
-    if len(both(6, 4)) >= 3:   # ... and both uses of it at once (session 70)
+    if len(both(6, 4)) >= 3:   # ... and both uses of it at once (sessions 70-71)
         out[-1] += (versus(6, 4, "1,600 pretraining steps and 6,200 SFT steps", "6,200 SFT steps after 800 pretraining")
                     + f"; against 1,600 pretraining steps with SFT at 5,200 {compare(6, 5)}.")
     return out
@@ -2461,7 +2461,8 @@ def targets():
     s4 = s4 if s4 and "2596 MHz" in s4["machine"] else None
     s1_66 = load("pipeline_default_s1_amd66.json")
     amp_runs = lambda i: [(seed, names[i], names[i] and load(f"pipeline_{names[i]}.json")) for seed, *names in AMP_TODAY]
-    # sessions 67-68, ... with 6,200 SFT steps, session 69's bfloat16 attention (the default there since)
+    # AMP_TODAY's columns after float32: autocast (sessions 67-68), ... with 6,200 SFT steps, bfloat16 attention (the
+    # default there since session 69), ... with 6,200 SFT steps, with 1,600 pretraining steps, with both
     variants = [[(s, n, r) for s, n, r in amp_runs(i) if r] for i in (1, 2, 3, 4, 5, 6)]
     autocast, autocast_sft, bf16_attn, bf16_sft, bf16_pre, bf16_both = (runs if len(runs) >= 3 else [] for runs in variants)
     amp_seeds = lambda runs: ", ".join(str(s) for s, _, _ in runs)
@@ -2526,7 +2527,7 @@ def targets():
         *amp_seconds_row(f"... with attention in bfloat16 too, the default there since session 69 (`python evlp.py`, "
                      f"`python evlp.py --name default_sS_amd69 --seed S`), seeds {amp_seeds(bf16_attn)}", bf16_attn),
         *amp_seconds_row(f"... and with 6,200 SFT steps (`python evlp.py --name amp_sft6200_sS_amd69 --seed S --sft_steps "
-                     f"6200`, sessions 69-70), seeds {amp_seeds(bf16_sft)}", bf16_sft),
+                     f"6200`, seeds 3-4 as ..._amd70, sessions 69-70), seeds {amp_seeds(bf16_sft)}", bf16_sft),
         *amp_seconds_row(f"... or with 1,600 pretraining steps instead (`python evlp.py --name pre1600_sS_amd70 --seed S "
                      f"--pretrain_steps 1600`, session 70), seeds {amp_seeds(bf16_pre)}", bf16_pre),
         *amp_seconds_row(f"... and with both (`python evlp.py --name pre1600_sft6200_sS_amd70 --seed S --pretrain_steps 1600 "
